@@ -34,6 +34,7 @@ DEFAULT_RESULTS = BENCH_DIR / "results"
 OWN_PAGES = {
     "flow": ROOT / "docs" / "flow_formulations.md",
     "flow_formulations": ROOT / "docs" / "flow_formulations.md",
+    "segregated": ROOT / "docs" / "flow_formulations.md",
 }
 
 
