@@ -13,11 +13,15 @@ re-solves the flow every ``flow_every = 10`` steps (update / 10 + one level-set
 step). Meshes: the two short presets at default resolution and the funnel
 silo meshed to about 5k, 10k, 20k and 80k cells; ``time ~ cells^b`` fitted.
 
+Part 1 also times the one-sweep update (``flow_sweeps = 1``: flow, energy and
+viscosity swept once, the viscosity lagged) on the 10k-cell mesh.
+
 Part 2 (error against run time). The coarse ``short-funnel-r4.3-w0.20`` scene
 (all submodels, fines included) discharged to 26 % with the flow re-solved
-every 2, 5, 10 and 20 steps; against the ``flow_every = 2`` run: the change of
-the stagnant share at 25 % and the largest change of a sample's normalised
-fines fraction, with each run's wall time.
+every ``flow_every`` steps with at most ``flow_sweeps`` sweeps, at a CFL
+number (``--variants EVERYxSWEEPS[@CFL]``); against the first variant (every
+2 steps, 6 sweeps): the change of the stagnant share at 25 % and the largest
+change of a sample's normalised fines fraction, with each run's wall time.
 
 Run it through ``make bench`` (``bench/run_all.py``), or directly::
 
@@ -73,8 +77,11 @@ def _params(section: str) -> dict[str, Any]:
     return {k: v for k, v in FLOW_CLOSURE[section].items() if k != "model"}
 
 
-def build(preset: str, workdir: Path, cells: int | None) -> tuple[SweepManager, dict[str, Any]]:
-    """The flow stage of a discharge (and the free surface) on ``preset``, optionally re-meshed to ``cells``."""
+def build(preset: str, workdir: Path, cells: int | None, flow_sweeps: int = 6) -> tuple[SweepManager, dict[str, Any]]:
+    """The flow stage of a discharge (and the free surface) on ``preset``, optionally re-meshed to ``cells``.
+
+    ``flow_sweeps`` caps the sweeps of one update (6 in a discharge, 1 for the one-sweep step).
+    """
     info = preset_info(preset, "default")
     geo = info.geometry
     if cells is not None:
@@ -85,16 +92,18 @@ def build(preset: str, workdir: Path, cells: int | None) -> tuple[SweepManager, 
     rheology = ArtoniRheology(**_params("rheology"))
     energy = GranularEnergy(rheology=rheology, **_params("energy"))
     surface = ConservativeLevelSet(fill_height=info.fill_height, granular_density=MIXTURE.rho_bulk, air_density=1.2)
-    tc = TimeControl(dt=1e-3, dt_max=DISCHARGE_TIME["dt_max"], cfl=0.5, coupling="staged", flow_every=1, flow_sweeps=6)
+    tc = TimeControl(
+        dt=1e-3, dt_max=DISCHARGE_TIME["dt_max"], cfl=0.5, coupling="staged", flow_every=1, flow_sweeps=flow_sweeps
+    )
     run = SweepManager(silo, [flow, energy, rheology, surface], tc, context={"mixture": MIXTURE})
     return run, {"flow": flow, "energy": energy, "rheology": rheology, "surface": surface}
 
 
-def measure(preset: str, cells: int | None, repeat: int, warmup: int) -> dict[str, Any]:
-    """Median cost of a flow + energy update on one mesh."""
+def measure(preset: str, cells: int | None, repeat: int, warmup: int, flow_sweeps: int = 6) -> dict[str, Any]:
+    """Median cost of a flow + energy update on one mesh (at most ``flow_sweeps`` sweeps an update)."""
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        run, parts = build(preset, Path(tmp), cells)
+        run, parts = build(preset, Path(tmp), cells, flow_sweeps)
         setup_s = time.perf_counter() - t0
         totals = {name: 0.0 for name in ("flow", "energy", "rheology", "surface")}
         counts = dict.fromkeys(totals, 0)
@@ -133,6 +142,7 @@ def measure(preset: str, cells: int | None, repeat: int, warmup: int) -> dict[st
     return {
         "preset": preset,
         "cells": int(n),
+        "flow_sweeps_cap": flow_sweeps,
         "setup_s": setup_s,
         "repeat": repeat,
         "steps": steps,
@@ -146,23 +156,36 @@ def measure(preset: str, cells: int | None, repeat: int, warmup: int) -> dict[st
     }
 
 
-def error_vs_runtime(every: Sequence[int], stop: float) -> list[dict[str, Any]]:
-    """Coarse funnel discharges with the flow re-solved every ``every`` steps."""
+def parse_variant(text: str) -> tuple[int, int, float]:
+    """``"EVERYxSWEEPS"`` or ``"EVERYxSWEEPS@CFL"`` -> (flow_every, flow_sweeps, cfl); CFL 0.5 if omitted."""
+    head, _, cfl = text.partition("@")
+    every, _, sweeps = head.partition("x")
+    return int(every), int(sweeps or 6), float(cfl or DISCHARGE_TIME["cfl"])
+
+
+def error_vs_runtime(variants: Sequence[tuple[int, int, float]], stop: float) -> list[dict[str, Any]]:
+    """Coarse funnel discharges, per ``(k, s, cfl)``: the flow re-solved every ``k`` steps with at most ``s``
+    sweeps, the step set by the CFL number ``cfl``.
+
+    The first variant is the reference of the changes reported.
+    """
     from fipyseg.runner import run_scene
     from fipyseg.scene import load_scene
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for k in every:
+        for k, n_sweeps, cfl in variants:
             sets = [
                 f"time.flow_every={k}",
+                f"time.flow_sweeps={n_sweeps}",
+                f"time.cfl={cfl}",
                 f"discharge.stop_fraction={stop}",
                 "output.fields=false",
                 "output.figures=false",
                 "output.checkpoint_seconds=0",
             ]
             scene = load_scene("short-funnel-r4.3-w0.20", sets, "coarse")
-            out = Path(tmp) / f"every{k}"
+            out = Path(tmp) / f"every{k}-sweeps{n_sweeps}-cfl{cfl}"
             start = time.perf_counter()
             summary = run_scene(scene, out)
             wall = time.perf_counter() - start
@@ -170,6 +193,8 @@ def error_vs_runtime(every: Sequence[int], stop: float) -> list[dict[str, Any]]:
             rows.append(
                 {
                     "flow_every": k,
+                    "flow_sweeps": n_sweeps,
+                    "cfl": cfl,
                     "wall_s": wall,
                     "steps": summary["steps"],
                     "stagnant_fraction_25": summary["stagnant_fraction_25"],
@@ -202,6 +227,8 @@ def render(results: dict[str, Any]) -> str:
     ]
     for r in results["sizes"]:
         label = r["preset"] + (" (default)" if r.get("default") else "")
+        if r.get("flow_sweeps_cap", 6) != 6:
+            label += f", at most {r['flow_sweeps_cap']} sweep(s)"
         lines.append(
             f"| {label} | {r['cells']} | {r['update_s']:.3f} | {r['sweeps_per_update']:.0f} | "
             f"{r['flow_sweep_s']:.3f} | {r['energy_sweep_s']:.4f} | {r['rheology_sweep_s']:.4f} | "
@@ -217,25 +244,33 @@ def render(results: dict[str, Any]) -> str:
         lines += [
             "",
             f"Target (issue: flow solver): a coupled flow + energy step on a 10k-cell mesh in under 0.5 s. "
-            f"At {r['cells']} cells one update takes {r['update_s']:.2f} s ({verdict} the target as an update; "
-            f"{r['flow_sweep_s']:.2f} s per flow sweep), and {r['per_physical_step_s']:.3f} s per physical step "
-            "of a discharge, where the flow is re-solved every 10 steps.",
+            f"At {r['cells']} cells one update with at most 6 sweeps takes {r['update_s']:.2f} s ({verdict} the "
+            f"target; {r['flow_sweep_s']:.2f} s per flow sweep), and {r['per_physical_step_s']:.3f} s per "
+            "physical step of a discharge, where the flow is re-solved every 10 steps.",
         ]
+        for one in (x for x in ten[1:] if x.get("flow_sweeps_cap") == 1):
+            verdict = "meets" if one["update_s"] < 0.5 else "misses"
+            lines.append(
+                f"A one-sweep step (flow, energy and viscosity each swept once, the viscosity lagged) takes "
+                f"{one['update_s']:.3f} s at {one['cells']} cells ({verdict} the target)."
+            )
     ev = results.get("error_vs_runtime")
     if ev:
         lines += [
             "",
             "Error against run time: coarse `short-funnel-r4.3-w0.20` to "
-            f"{results['error_stop']:.0%} discharged, the flow re-solved every N steps, compared with N = "
-            f"{ev[0]['flow_every']}:",
+            f"{results['error_stop']:.0%} discharged, the flow re-solved every `flow_every` steps with at most "
+            "`flow_sweeps` sweeps, the step set by the CFL number; changes against the first row "
+            f"(flow_every = {ev[0]['flow_every']}, flow_sweeps = {ev[0]['flow_sweeps']}, CFL {ev[0]['cfl']}):",
             "",
-            "| flow_every | wall (s) | steps | stagnant share at 25 % | change | max change of a sample "
-            "(normalised fines) | unconverged updates |",
-            "|---:|---:|---:|---:|---:|---:|---:|",
+            "| flow_every | flow_sweeps | CFL | wall (s) | steps | stagnant share at 25 % | change "
+            "| max change of a sample (normalised fines) | unconverged updates |",
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for r in ev:
             lines.append(
-                f"| {r['flow_every']} | {r['wall_s']:.0f} | {r['steps']} | {r['stagnant_fraction_25']:.3f} | "
+                f"| {r['flow_every']} | {r['flow_sweeps']} | {r['cfl']} | {r['wall_s']:.0f} | {r['steps']} | "
+                f"{r['stagnant_fraction_25']:.3f} | "
                 f"{r['stagnant_change']:.3f} | {r['max_sample_change']:.3f} | {r['unconverged_flow_updates']} |"
             )
     return "\n".join(lines) + "\n"
@@ -244,9 +279,15 @@ def render(results: dict[str, Any]) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="*", default=[5000, 10000, 20000, 80000])
+    p.add_argument("--one-sweep-sizes", type=int, nargs="*", default=[10000], help="meshes timed at 1 sweep/update")
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--warmup", type=int, default=40)
-    p.add_argument("--every", type=int, nargs="*", default=[2, 5, 10, 20])
+    p.add_argument(
+        "--variants",
+        nargs="*",
+        default=["2x6", "5x6", "10x6", "20x6", "10x3", "10x1", "2x1", "10x6@0.9"],
+        help="discharge variants EVERYxSWEEPS[@CFL] for the error against run time; the first is the reference",
+    )
     p.add_argument("--error-stop", type=float, default=0.26)
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "performance.md")
     p.add_argument("--json", type=Path, default=None)
@@ -267,12 +308,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         r = measure("short-funnel", n, max(2, args.repeat if n <= 20000 else 2), args.warmup)
         results["sizes"].append(r)
         print(f"funnel {r['cells']} cells: update {r['update_s']:.3f} s ({r['sweeps_per_update']} sweeps)", flush=True)
-    scaled = [r for r in results["sizes"] if not r.get("default")]
+    for n in args.one_sweep_sizes:
+        r = measure("short-funnel", n, max(2, args.repeat), args.warmup, flow_sweeps=1)
+        results["sizes"].append(r)
+        print(f"funnel {r['cells']} cells, 1 sweep: update {r['update_s']:.3f} s", flush=True)
+    scaled = [r for r in results["sizes"] if not r.get("default") and r["flow_sweeps_cap"] == 6]
     if len(scaled) >= 2:
         results["fit"] = fit_exponent([r["cells"] for r in scaled], [r["update_s"] for r in scaled])
-    if args.every:
+    if args.variants:
         results["error_stop"] = args.error_stop
-        results["error_vs_runtime"] = error_vs_runtime(args.every, args.error_stop)
+        results["error_vs_runtime"] = error_vs_runtime([parse_variant(v) for v in args.variants], args.error_stop)
     results["machine"]["load_average_end"] = _load_average()
     section = render(results)
     print(section)

@@ -252,6 +252,7 @@ def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
         "surface_drop_wall_25_m": drops[1] if drops else None,
         "discharge_time_s": sampler.time_at_fraction(stop),
         "stop_reason": run.manager.stop_reason,
+        "flow_updates": run.manager.stats.flow_updates,
         "unconverged_flow_updates": run.manager.stats.unconverged_flow_updates,
         "worst_flow_residual_ratio": run.manager.stats.worst_flow_residual_ratio,
         "outlet": summary_of_samples(rows),

@@ -67,6 +67,22 @@ def test_funnel_flow_forms_a_crater_and_conserves(funnel):
     assert (out / "fields" / "fields.pvd").exists() and (out / "surface.csv").exists()
 
 
+def test_outlet_composition_does_not_depend_on_the_numerical_air_viscosity(funnel, tmp_path_factory):
+    # MODEL.md §1: the air viscosity of FLOW_CLOSURE (1e-2 Pa s) only conditions the flow system.
+    # measured (coarse, to 30 %): the samples agree to 4 decimals between 1e-2, 1e-3, 1e-4 and the
+    # physical 1.8e-5 Pa s (viscosity ratio 5.6e9), the stagnant share to 1e-8
+    out_ref, s_ref = funnel
+    out, s = _run(
+        tmp_path_factory, "short-funnel-r4.3-w0.20", "discharge.stop_fraction=0.3", "rheology.air_viscosity=1.8e-5"
+    )
+    ref, air = _outlet(out_ref), _outlet(out)
+    assert len(air) == len(ref) == 5
+    change = max(abs(a["normalized_fines"] - r["normalized_fines"]) for a, r in zip(air, ref, strict=True))
+    assert change < 1e-3
+    assert abs(s["stagnant_fraction_25"] - s_ref["stagnant_fraction_25"]) < 1e-4
+    assert s["solids_conservation_error"] < 1e-10
+
+
 def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     out, s = mass
     # measured (1489 cells, 2202 steps, 354 s): stagnant share 0.016; the outflow stalls at 85.8 %

@@ -134,6 +134,7 @@ class RunStats:
     max_sweeps_in_step: int = 0
     dt_min_used: float = math.inf
     dt_max_used: float = 0.0
+    flow_updates: int = 0
     unconverged_flow_updates: int = 0
     worst_flow_residual_ratio: float = 0.0
     max_cfl: float = 0.0
@@ -238,6 +239,8 @@ class SweepManager:
                 break
         self.last_residuals.update(residuals)
         self.stats.sweeps += sweeps
+        if limit is not None:
+            self.stats.flow_updates += 1
         if converged:
             return True, sweeps, ""
         # the submodel furthest above its tolerance (or not finite) is the one to blame

@@ -1,0 +1,172 @@
+"""Benchmark: the default scene of ``make run``, a whole discharge at the default resolution.
+
+``short-funnel-r4.3-w0.20`` (planar, default resolution) run exactly as
+``make run`` runs it — all submodels, outlet samples, maps, fields and
+checkpoints — from the filled silo until the discharge stops (95 %
+discharged, or the outflow stalls). Reported per run: cells, steps, wall
+time, time per step, how far the silo emptied and why it stopped, the number
+of flow updates and how the wall time splits between the submodels (their
+sweeps, timed around each submodel's ``sweep``). The issue's target is a
+finished run in under 10 minutes on this 2-core machine.
+
+Run it through ``make bench`` (``bench/run_all.py``), or directly::
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/bench_default_scene.py --repeat 1
+
+A run takes minutes; ``--repeat N`` reports the median of N runs. It writes its
+section of ``docs/performance.md`` and the raw numbers as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_species import _load_average, command_line, machine_info, machine_lines, replace_section  # noqa: E402
+
+from fipyseg.runner import build_run, run_scene  # noqa: E402
+from fipyseg.scene import load_scene  # noqa: E402
+
+SECTION_HEADING = "## The default scene: a whole discharge (bench/bench_default_scene.py)"
+SCENE = "short-funnel-r4.3-w0.20"
+TARGET_S = 600.0
+
+
+def _timed_build(timings: dict[str, float]) -> Any:
+    """``build_run`` with every submodel's ``sweep`` timed into ``timings`` (s, by submodel name)."""
+
+    def wrapped(*args: Any, **kwargs: Any) -> Any:
+        run = build_run(*args, **kwargs)
+        for sm in run.manager.submodels:
+            original = sm.sweep
+
+            def timed(dt: float, _orig: Any = original, _name: str = sm.name) -> float:
+                start = time.perf_counter()
+                try:
+                    return _orig(dt)
+                finally:
+                    timings[_name] = timings.get(_name, 0.0) + time.perf_counter() - start
+
+            sm.sweep = timed
+        return run
+
+    return wrapped
+
+
+def measure_once(resolution: str) -> dict[str, Any]:
+    """One whole discharge of the default scene; its summary numbers and the split of the wall time."""
+    import fipyseg.runner as runner
+
+    timings: dict[str, float] = {}
+    original = runner.build_run
+    runner.build_run = _timed_build(timings)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            scene = load_scene(SCENE, [], resolution)
+            start = time.perf_counter()
+            summary = run_scene(scene, Path(tmp) / "run")
+            wall = time.perf_counter() - start
+    finally:
+        runner.build_run = original
+    return {
+        "wall_s": wall,
+        "cells": summary["cells"],
+        "steps": summary["steps"],
+        "time_per_step_s": wall / summary["steps"],
+        "fraction_discharged": summary.get("fraction_discharged"),
+        "stop_reason": summary.get("stop_reason"),
+        "discharge_time_s": summary.get("discharge_time_s"),
+        "flow_updates": summary.get("flow_updates"),
+        "unconverged_flow_updates": summary.get("unconverged_flow_updates"),
+        "sweep_s": timings,
+    }
+
+
+def render(results: dict[str, Any]) -> str:
+    """The markdown section."""
+    runs = results["runs"]
+    wall = statistics.median(r["wall_s"] for r in runs)
+    first = runs[0]
+    verdict = "meets" if wall < TARGET_S else "misses"
+    lines = [
+        SECTION_HEADING,
+        "",
+        f"Measured {results['date']} with `{results['command']}`: `{SCENE}` at the "
+        f"{results['resolution']} resolution, run as `make run` runs it (outlet samples, maps, fields, "
+        "checkpoints), from the filled silo until the discharge stops.",
+        "",
+        "Machine:",
+        "",
+        *machine_lines(results["machine"]),
+        "",
+        "| run | cells | steps | wall (s) | per step (s) | discharged | stop | flow updates (unconverged) |",
+        "|---:|---:|---:|---:|---:|---:|---|---:|",
+    ]
+    for i, r in enumerate(runs, 1):
+        lines.append(
+            f"| {i} | {r['cells']} | {r['steps']} | {r['wall_s']:.0f} | {r['time_per_step_s']:.3f} | "
+            f"{r['fraction_discharged']:.1%} | {r['stop_reason']} | {r['flow_updates']} "
+            f"({r['unconverged_flow_updates']}) |"
+        )
+    total = sum(first["sweep_s"].values())
+    lines += [
+        "",
+        "Where the wall time of run 1 goes (the submodels' sweeps; the rest is observers, output and set-up):",
+        "",
+        "| submodel | s | share of the wall time |",
+        "|---|---:|---:|",
+    ]
+    for name, s in sorted(first["sweep_s"].items(), key=lambda kv: -kv[1]):
+        lines.append(f"| {name} | {s:.0f} | {s / first['wall_s']:.0%} |")
+    lines.append(f"| other | {first['wall_s'] - total:.0f} | {(first['wall_s'] - total) / first['wall_s']:.0%} |")
+    lines += [
+        "",
+        f"Target (issue: whole discharges): the default scene finishes in under {TARGET_S / 60:.0f} minutes. "
+        f"Median wall time {wall:.0f} s over {len(runs)} run(s): this {verdict} the target.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the default scene ``--repeat`` times and write the section."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeat", type=int, default=1)
+    p.add_argument("--resolution", default="default", choices=("coarse", "default", "fine"))
+    p.add_argument("--out", type=Path, default=ROOT / "docs" / "performance.md")
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args(argv)
+    results: dict[str, Any] = {
+        "date": _dt.date.today().isoformat(),
+        "command": command_line(sys.argv[1:] if argv is None else list(argv), __file__),
+        "resolution": args.resolution,
+        "machine": {**machine_info(), "load_average_start": _load_average()},
+        "runs": [],
+    }
+    for i in range(args.repeat):
+        r = measure_once(args.resolution)
+        results["runs"].append(r)
+        print(f"run {i + 1}: {r['cells']} cells, {r['steps']} steps, {r['wall_s']:.0f} s", flush=True)
+    results["machine"]["load_average_end"] = _load_average()
+    section = render(results)
+    print(section)
+    old = args.out.read_text() if args.out.exists() else ""
+    args.out.write_text(replace_section(old, SECTION_HEADING, section))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
