@@ -14,7 +14,7 @@ export PATH := $(abspath $(BIN)):$(PATH)
 export OMP_NUM_THREADS := 1
 export MPLBACKEND := Agg
 
-SCENE ?= sheared-column
+SCENE ?= short-funnel-r4.3-w0.20
 RESOLUTION ?= default
 # Computed once per make invocation, so an earlier run is never overwritten.
 TIMESTAMP := $(shell date +%Y%m%d-%H%M%S)

@@ -51,7 +51,60 @@ def _parser() -> argparse.ArgumentParser:
     c = sub.add_parser("compare-data", help="NRMSE of a discharge run's outlet curve against a reference curve")
     c.add_argument("run_dir", type=Path, metavar="RUN_DIR")
     c.add_argument("reference", type=Path, metavar="REFERENCE.csv", help="columns mass_discharged,normalized_fines")
+    _calibrate_parser(sub)
     return p
+
+
+def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
+    from .calibrate import DEFAULT_BOUNDS, DEFAULT_MAX_EVALUATIONS, DEFAULT_XTOL
+
+    k = sub.add_parser(
+        "calibrate",
+        help="fit a constant K per case to reference outlet curves, then the line K(omega0) = a + b omega0",
+        description="Each evaluation is a whole run of the case with segregation.k_law_params.value = K, "
+        "written to DIR/runs/<case>/K_<K>/; the search is over ln|K| (runs use K = -|K|: fines move down).",
+    )
+    k.add_argument(
+        "--case",
+        dest="cases",
+        action="append",
+        default=[],
+        metavar="SCENE=REFERENCE.csv",
+        help="a discharge scene (preset or FILE.toml) and its reference curve; repeat for more cases",
+    )
+    k.add_argument("--cases", dest="case_file", type=Path, metavar="FILE.toml", help="[[case]] tables (see the docs)")
+    k.add_argument("--out", required=True, type=Path, metavar="DIR")
+    k.add_argument("--resolution", default="coarse", choices=("coarse", "default", "fine"))
+    k.add_argument(
+        "--set",
+        dest="assignments",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scene value of every case, e.g. discharge.stop_fraction=0.5",
+    )
+    k.add_argument(
+        "--bounds",
+        nargs=2,
+        type=float,
+        default=list(DEFAULT_BOUNDS),
+        metavar=("KMIN", "KMAX"),
+        help=f"search range of |K|, 0 < KMIN < KMAX (default: {DEFAULT_BOUNDS[0]:g} {DEFAULT_BOUNDS[1]:g})",
+    )
+    k.add_argument("--xtol", type=float, default=DEFAULT_XTOL, help=f"relative tolerance on K (default {DEFAULT_XTOL})")
+    k.add_argument(
+        "--max-evaluations",
+        type=int,
+        default=DEFAULT_MAX_EVALUATIONS,
+        metavar="N",
+        help=f"at most N runs per case (default {DEFAULT_MAX_EVALUATIONS})",
+    )
+    k.add_argument("--jobs", type=int, metavar="N", help="parallel processes (default: min(cases, CPU count))")
+    k.add_argument("--force", action="store_true", help="replace an existing calibration folder DIR")
+    k.add_argument(
+        "--fit-unconverged", action="store_true", help="fit K(omega0) through every case, not only converged ones"
+    )
+    k.add_argument("--no-progress", action="store_true", help="no progress bars or lines")
 
 
 def _scenes() -> int:
@@ -156,6 +209,37 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibrate(args: argparse.Namespace) -> int:
+    from .calibrate import calibrate, parse_case, read_case_file, summary_lines
+
+    cases = [parse_case(text, args.assignments, args.resolution) for text in args.cases]
+    if args.case_file is not None:
+        cases += read_case_file(args.case_file, args.assignments, args.resolution)
+    if args.no_progress:
+        progress = "none"
+    else:
+        progress = "rich" if sys.stderr.isatty() else "lines"
+    try:
+        result = calibrate(
+            cases,
+            args.out,
+            bounds=args.bounds,
+            xtol=args.xtol,
+            max_evaluations=args.max_evaluations,
+            jobs=args.jobs,
+            force=args.force,
+            fit_unconverged=args.fit_unconverged,
+            progress=progress,
+        )
+    except KeyboardInterrupt:
+        if not (args.out / "settings.json").is_file():
+            raise
+        sys.stderr.write(f"fipyseg: interrupted; the runs made so far are listed in {args.out / 'evaluations.csv'}\n")
+        return 130
+    print("\n".join(summary_lines(result)))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fipyseg`` console script; returns the exit code."""
     args = _parser().parse_args(argv)
@@ -166,6 +250,8 @@ def main(argv: list[str] | None = None) -> int:
             return _mesh(args)
         if args.command == "compare-data":
             return _compare(args)
+        if args.command == "calibrate":
+            return _calibrate(args)
         return _run(args)
     except SceneError as exc:
         sys.stderr.write(f"fipyseg: error: {exc}\n")
