@@ -47,14 +47,15 @@ FLOW_CLOSURE: dict[str, dict[str, Any]] = {
     "energy": {"model": "granular_energy", "kappa0": 10.0, "zeta0": 1.0, "tolerance": 1e-3},
 }
 
-#: time control of a discharge: the flow is quasi-steady and re-solved every few steps
+#: time control of a discharge: the flow is quasi-steady and advanced by one sweep every few
+#: steps (measured against 6 sweeps every 10 and every 2 steps in bench/bench_discharge.py)
 DISCHARGE_TIME: dict[str, Any] = {
     "t_end": "auto",
     "dt": 1e-3,
     "cfl": 0.5,
     "coupling": "staged",
-    "flow_every": 10,
-    "flow_sweeps": 6,
+    "flow_every": 5,
+    "flow_sweeps": 1,
     "dt_max": 0.05,
 }
 

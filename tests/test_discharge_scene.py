@@ -51,7 +51,8 @@ def _outlet(out):
 
 def test_funnel_flow_forms_a_crater_and_conserves(funnel):
     out, s = funnel
-    # measured: stagnant share 0.318; at 25 % the surface fell 30.8 mm at the centre line, 2.9 mm at the wall
+    # measured (992 cells, 554 steps): stagnant share 0.381; at 25 % the surface fell 36.1 mm at the
+    # centre line, 2.0 mm at the wall
     assert s["stagnant_fraction_25"] > 0.25
     assert s["surface_drop_center_25_m"] > 3.0 * max(s["surface_drop_wall_25_m"], 1e-3)
     assert s["solids_conservation_error"] < 1e-10
@@ -85,9 +86,9 @@ def test_outlet_composition_does_not_depend_on_the_numerical_air_viscosity(funne
 
 def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     out, s = mass
-    # measured (1489 cells, 2202 steps, 354 s): stagnant share 0.016; the outflow stalls at 85.8 %
-    # discharged (a static layer stays on one hopper wall); at 25 % the surface fell 42 mm at the
-    # centre line and 26 mm at the wall; solids and fines conserved to 1e-15
+    # measured (1489 cells, 2327 steps): stagnant share 0.021; the outflow stalls at 88.2 % discharged
+    # (a static layer stays on one hopper wall); at 25 % the surface fell 43.7 mm at the centre line
+    # and 22.9 mm at the wall; solids and fines conserved to 3e-15
     assert s["stagnant_fraction_25"] < 0.05
     assert s["fraction_discharged"] >= 0.8 and "stalled" in s["stop_reason"]
     assert s["solids_conservation_error"] < 5e-3  # the issue's bound; measured at round-off
@@ -102,6 +103,36 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     # the samples hold the fines that left: their mean fraction is near omega0 = 0.2
     mean = np.mean([r["fines_fraction"] for r in rows])
     assert 0.15 < mean < 0.3
+
+
+def _max_deviation(out, samples: int) -> float:
+    """Largest |normalised fines - 1| over the first ``samples`` outlet samples."""
+    return max(abs(r["normalized_fines"] - 1.0) for r in _outlet(out)[:samples])
+
+
+def test_funnel_flow_segregates_more_at_the_outlet_than_mass_flow(funnel, mass):
+    # MODEL.md §6, finding 3, over the first 30 % discharged (5 samples; the funnel run stops there).
+    # measured: funnel 0.479, mass 0.311. Over its whole discharge the mass-flow silo deviates by
+    # 0.652, in its last, partial sample as the outflow stalls
+    funnel_dev = _max_deviation(funnel[0], 5)
+    mass_dev = _max_deviation(mass[0], 5)
+    assert funnel_dev > 1.2 * mass_dev
+
+
+@pytest.fixture(scope="module")
+def funnel_cases(tmp_path_factory):
+    """The funnel-flow silo with the other size ratio and the other fines fractions, to 17 % (3 samples)."""
+    names = ("short-funnel-r1.9-w0.20", "short-funnel-r4.3-w0.05", "short-funnel-r4.3-w0.50")
+    return {name: _run(tmp_path_factory, name, "discharge.stop_fraction=0.17")[0] for name in names}
+
+
+def test_outlet_segregation_grows_with_size_ratio_and_falls_with_omega0(funnel, funnel_cases):
+    # MODEL.md §6, finding 3, over the first three samples. measured (coarse): ratio 4.3 0.479 against
+    # ratio 1.9 0.336 (omega0 0.2); omega0 0.05 0.654, 0.2 0.479, 0.5 0.152 (ratio 4.3)
+    dev = {name: _max_deviation(out, 3) for name, out in funnel_cases.items()}
+    base = _max_deviation(funnel[0], 3)
+    assert base > 1.2 * dev["short-funnel-r1.9-w0.20"]
+    assert dev["short-funnel-r4.3-w0.05"] > 1.2 * base > 1.2 * 1.2 * dev["short-funnel-r4.3-w0.50"]
 
 
 def test_discharge_resumes_to_the_same_result(tmp_path, monkeypatch):

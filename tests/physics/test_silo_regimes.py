@@ -22,7 +22,9 @@ from fipyseg.silo import DISCHARGE_TIME, FLOW_CLOSURE, GLASS_BEADS, SHORT_FLOW_R
 MIXTURE = Mixture(*GLASS_BEADS["4.3"], omega0=0.2, rho_bulk=1450.0)
 
 
-def flow_run(tmp_path, preset: str, *, outlet: dict, stop_fraction: float, flow_every: int = 10):
+def flow_run(
+    tmp_path, preset: str, *, outlet: dict, stop_fraction: float, flow_every: int = DISCHARGE_TIME["flow_every"]
+):
     """Flow, rheology, energy and free surface of a short silo, coarse planar mesh."""
     info = preset_info(preset, "coarse")
     silo = make_mesh(info.geometry, tmp_path / preset)
@@ -60,7 +62,8 @@ def flow_run(tmp_path, preset: str, *, outlet: dict, stop_fraction: float, flow_
     [("short-funnel", "funnel"), ("short-mass", "mass")],
 )
 def test_one_closure_gives_funnel_and_mass_flow(tmp_path, preset, regime_kind):
-    # measured (coarse, planar): stagnant share 0.318 in funnel flow and 0.016 in mass flow
+    # measured (coarse, planar, one flow sweep every 5 steps): stagnant share 0.381 in funnel flow and
+    # 0.021 in mass flow (0.318 and 0.016 with 6 sweeps every 10 steps)
     outlet = {"outlet_mode": "flow_rate", "outlet_flow_rate": SHORT_FLOW_RATES[regime_kind]}
     run, flow, surface, sampler, regime = flow_run(tmp_path, preset, outlet=outlet, stop_fraction=0.26)
     run.run(30.0)
