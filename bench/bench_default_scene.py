@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import statistics
 import sys
 import tempfile
@@ -33,7 +32,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_species import _load_average, command_line, machine_info, machine_lines, replace_section  # noqa: E402
+from bench_species import _load_average, command_line, machine_info, machine_lines, publish  # noqa: E402
 
 from fipyseg.runner import build_run, run_scene  # noqa: E402
 from fipyseg.scene import load_scene  # noqa: E402
@@ -160,11 +159,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     results["machine"]["load_average_end"] = _load_average()
     section = render(results)
     print(section)
-    old = args.out.read_text() if args.out.exists() else ""
-    args.out.write_text(replace_section(old, SECTION_HEADING, section))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=1, default=float))
+    publish(args.out, SECTION_HEADING, section, args.json, results)
     return 0
 
 

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import math
 import statistics
 import sys
@@ -55,7 +54,7 @@ from bench_species import (  # noqa: E402
     fit_exponent,
     machine_info,
     machine_lines,
-    replace_section,
+    publish,
 )
 
 from fipyseg.core.sweep import SweepManager, TimeControl  # noqa: E402
@@ -321,11 +320,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     results["machine"]["load_average_end"] = _load_average()
     section = render(results)
     print(section)
-    old = args.out.read_text() if args.out.exists() else ""
-    args.out.write_text(replace_section(old, SECTION_HEADING, section))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=1, default=float))
+    publish(args.out, SECTION_HEADING, section, args.json, results)
     return 0
 
 

@@ -821,9 +821,17 @@ def replace_section(text: str, heading: str, section: str) -> str:
 
 def write_markdown(path: Path, section: str) -> None:
     """Replace this benchmark's section of ``path`` (creating the file if needed)."""
+    publish(path, SECTION_HEADING, section)
+
+
+def publish(path: Path, heading: str, section: str, json_path: Path | None = None, results: Any = None) -> None:
+    """Replace the section titled ``heading`` of ``path`` by ``section``; write ``results`` to ``json_path``."""
     old = path.read_text() if path.exists() else ""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(replace_section(old, SECTION_HEADING, section))
+    path.write_text(replace_section(old, heading, section))
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(results, indent=1, default=float))
 
 
 def print_table(results: dict[str, Any]) -> None:

@@ -38,6 +38,7 @@ from typing import Any
 
 from .core.registry import Param
 from .core.submodel import Submodel
+from .dem import dem_presets
 from .errors import SceneError
 from .geometry import ColumnGeometry, DiskGeometry, HopperSectorGeometry, RectangleGeometry, SiloGeometry
 from .geometry.presets import RESOLUTIONS, preset_info
@@ -346,6 +347,11 @@ def validate_scene(data: dict[str, Any], resolution: str = "default") -> Scene:
         raise SceneError("energy.model", "the granular energy balance needs a rheology (set rheology.model)")
     seg = _segregation(data, mixture)
     resolved["segregation"] = seg if seg is not None else {"model": "none"}
+    if seg is not None and seg.get("initial_profile") == "bands" and seg.get("initial_height") is None:
+        # the bands span the initial bed: from the outlet up to the fill level
+        if resolved["domain"].get("fill_height") is None:
+            raise SceneError("segregation.initial_height", "is required with bands and no domain.fill_height")
+        seg["initial_height"] = resolved["domain"]["fill_height"]
     if is_discharge(resolved, geometry):
         if resolved["domain"]["model"] != "conservative_level_set":
             raise SceneError(
@@ -451,6 +457,8 @@ SCENE_PRESETS["vortex"] = {
 
 # the paper's 14 silo discharges (fipyseg.silo)
 SCENE_PRESETS.update(discharge_presets())
+# the DEM reference discharges (fipyseg.dem)
+SCENE_PRESETS.update(dem_presets())
 
 #: geometry presets: 'fipyseg mesh NAME'; their discharges are the scenes NAME-r{ratio}-w{omega0}
 MESH_ONLY_PRESETS = ("short-funnel", "short-mass", "tall-funnel", "tall-mass")

@@ -44,12 +44,46 @@ import numpy as np
 from ..core.fields import FieldRegistry
 from ..core.registry import Param
 from ..core.submodel import Submodel, fraction_bounds_problem
+from ..errors import SceneError
 from ..geometry.mesh import face_cells
 from .mixture import Mixture
 from .percolation import DiffusionModel, NoDiffusion, PercolationModel
 
 #: unit vector along gravity
 G_HAT = np.array([0.0, -1.0])
+
+#: initial fines profiles a scene can name (``segregation.initial_profile``)
+INITIAL_PROFILES = ("uniform", "bands")
+#: largest relative gap between omega0 and the granular mean of the raw banded profile
+BANDS_MEAN_TOLERANCE = 0.05
+
+
+def banded_profile(bands: list[float], height: float) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``initial(x, y) -> omega`` of equal-height bands from the outlet ``y = 0`` up to ``height`` (m).
+
+    ``bands[0]`` is the bottom band; heights below 0 take the bottom value,
+    heights above ``height`` the top one.
+    """
+    values = np.asarray(bands, dtype=float)
+
+    def initial(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        k = np.floor(np.asarray(y, dtype=float) / height * values.size).astype(int)
+        return values[np.clip(k, 0, values.size - 1)]
+
+    return initial
+
+
+def check_bands(field: str, value: Any) -> list[float] | None:
+    """``segregation.initial_bands``: None, or a list of at least two fractions in [0, 1]; SceneError otherwise."""
+    if value is None:
+        return None
+    ok = isinstance(value, (list, tuple)) and len(value) >= 2
+    ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0 for v in value)
+    if not ok:
+        raise SceneError(
+            field, f"must be a list of at least two fines fractions in [0, 1], bottom band first, got {value!r}"
+        )
+    return [float(v) for v in value]
 
 
 class FinesTransport(Submodel, name="fines_transport"):
@@ -62,7 +96,11 @@ class FinesTransport(Submodel, name="fines_transport"):
     diffusion
         The physical diffusion model (default: none, and no diffusion term is built).
     initial
-        Optional callable ``initial(x, y) -> omega`` (default: uniform omega0).
+        Optional callable ``initial(x, y) -> omega``; default: the
+        ``initial_profile`` parameter, uniform omega0 or ``"bands"``: equal-height bands of
+        ``initial_bands`` up to ``initial_height`` (m), scaled by one factor so
+        that their granular mean (sum phi omega V / sum phi V) is exactly
+        omega0, the normaliser of the outlet samples.
     """
 
     description = "fines transport, conservative form of the paper's eq. 7, with a percolation model"
@@ -85,7 +123,27 @@ class FinesTransport(Submodel, name="fines_transport"):
             1.0,
             doc="weight of the percolation speed in the CFL rate (1: full; the scheme is bounded at any step)",
         ),
+        "initial_profile": Param(
+            "uniform", str, choices=INITIAL_PROFILES, doc="initial omega: uniform omega0, or 'bands'"
+        ),
+        "initial_bands": Param(
+            None, float, doc="bands: list of omega in equal-height bands from the outlet up, bottom first"
+        ),
+        "initial_height": Param(
+            None, float, 0.0, None, open_low=True, unit="m", doc="bands: top of the banded bed (default: fill_height)"
+        ),
     }
+
+    @classmethod
+    def resolve_params(cls, given: dict[str, Any] | None, field: str) -> dict[str, Any]:
+        """Validate the parameters (see :meth:`Registered.resolve_params`); ``initial_bands`` is a list."""
+        given = dict(given or {})
+        bands = check_bands(f"{field}.initial_bands", given.pop("initial_bands", None))
+        out = super().resolve_params(given, field)
+        out["initial_bands"] = bands
+        if out["initial_profile"] == "bands" and bands is None:
+            raise SceneError(f"{field}.initial_bands", "is required with initial_profile = 'bands'")
+        return out
 
     def __init__(
         self,
@@ -107,7 +165,13 @@ class FinesTransport(Submodel, name="fines_transport"):
         super().setup(mesh, fields, context)
         m = mesh.mesh
         x, y = m.cellCenters.value
-        value = np.full(m.numberOfCells, self.mixture.omega0) if self.initial is None else self.initial(x, y)
+        initial = self.initial
+        self._banded = initial is None and self.p["initial_profile"] == "bands"
+        if self._banded:
+            if self.p["initial_height"] is None:
+                raise SceneError("segregation.initial_height", "is required with initial_profile = 'bands'")
+            initial = banded_profile(self.p["initial_bands"], self.p["initial_height"])
+        value = np.full(m.numberOfCells, self.mixture.omega0) if initial is None else initial(x, y)
         self.omega = fp.CellVariable(mesh=m, name="omega", value=value, hasOld=True)
         fields.provide("omega", self.omega, self.name)
         feed = self.p["feed_omega"]
@@ -147,6 +211,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.solver = fp.LinearLUSolver(tolerance=1e-15)
 
         self._phi_eff_old = self._phi_eff_now()
+        self.initial_profile_scale = self._scale_bands_to_omega0() if self._banded else 1.0
         self.initial_fines = self.fines_in_domain()
         self.discharged = 0.0
         self.fed = 0.0
@@ -169,6 +234,28 @@ class FinesTransport(Submodel, name="fines_transport"):
         if self._with_diffusion:
             rhs = fp.DiffusionTerm(coeff=self.diff_coeff) + rhs  # div(phi D grad omega)
         return lhs == rhs
+
+    def _scale_bands_to_omega0(self) -> float:
+        """Scale the banded omega so that its granular mean is omega0; return the factor (-)."""
+        phi = np.clip(np.asarray(self.phi.value, dtype=float), 0.0, 1.0)
+        w = np.asarray(self.omega.value, dtype=float)
+        solids = float(np.sum(phi * self._volume))
+        if solids <= 0.0:
+            return 1.0
+        mean = float(np.sum(phi * w * self._volume)) / solids
+        omega0 = self.mixture.omega0
+        if not abs(mean / omega0 - 1.0) <= BANDS_MEAN_TOLERANCE:
+            raise SceneError(
+                "segregation.initial_bands",
+                f"their mean over the initial bed is {mean:.4g}, more than {BANDS_MEAN_TOLERANCE:.0%} "
+                f"from mixture.omega0 = {omega0:.4g}: make them agree",
+            )
+        scale = omega0 / mean
+        if w.max() * scale > 1.0:
+            raise SceneError("segregation.initial_bands", f"scaled to the mean omega0 = {omega0:.4g}, they exceed 1")
+        self.omega.setValue(w * scale)
+        self.omega.updateOld()
+        return scale
 
     # -- coefficients -------------------------------------------------------------------
     def _phi_eff_now(self) -> np.ndarray:
