@@ -53,9 +53,9 @@ if TYPE_CHECKING:  # numpy and the run machinery load when a calibration starts,
 
 #: the scene key that holds the constant K
 K_KEY = "segregation.k_law_params.value"
-#: default search range of |K| (-): the paper's optimal constants lie between 1.55 and 5.1
+#: default search range of ``|K|`` (-): the paper's optimal constants lie between 1.55 and 5.1
 DEFAULT_BOUNDS = (0.1, 30.0)
-#: largest |K| a scene accepts
+#: largest ``|K|`` a scene accepts
 K_LIMIT = 1e3
 #: default relative tolerance on K (-)
 DEFAULT_XTOL = 0.01
@@ -466,7 +466,7 @@ def calibrate_case(
     """Fit a constant K to the case's reference curve.
 
     Bounded Brent minimisation (:func:`scipy.optimize.minimize_scalar`,
-    ``method="bounded"``) of NRMSE² over ln|K| in ``ln(bounds)``; each
+    ``method="bounded"``) of NRMSE² over ``ln|K|`` in ``ln(bounds)``; each
     evaluation is a run of the case into ``runs_dir/K_<K>/``, K rounded to 6
     significant digits. Evaluations are cached by that folder name, so a K
     the minimiser asks for twice runs once.
@@ -478,7 +478,7 @@ def calibrate_case(
     runs_dir
         Folder for the runs of this case (created).
     bounds
-        ``(KMIN, KMAX)``: the search range of |K| (-), ``0 < KMIN < KMAX``.
+        ``(KMIN, KMAX)``: the search range of ``|K|`` (-), ``0 < KMIN < KMAX``.
     xtol
         Relative tolerance on K (-): the minimiser stops when K is known to about this.
     max_evaluations
@@ -669,6 +669,8 @@ def calibrate(
 ) -> CalibrationResult:
     """Calibrate K for every case (in parallel processes), then fit K(omega0), and write the results to ``out``.
 
+    Every input is checked before anything is written (:class:`SceneError`).
+
     Parameters
     ----------
     cases
@@ -687,8 +689,6 @@ def calibrate(
         Fit the correlation through every case with a best K, not only the converged ones.
     progress
         ``"rich"`` (bars), ``"lines"`` (a line per run on standard output) or ``"none"``.
-
-    Every input is checked before anything is written (:class:`SceneError`).
     """
     start = time.perf_counter()
     out = Path(out)
