@@ -8,9 +8,10 @@ the level set (the free surface moves between updates). After a warm-up of
 flow updates are timed one by one (``flow_every = 1``, at most ``flow_sweeps``
 = 6 sweeps per update as in a discharge). Reported per mesh: the median wall
 time of an update, its sweeps, the median time of one sweep of each of the
-three submodels, and the cost per physical step of a discharge, which
-re-solves the flow every ``flow_every = 10`` steps (update / 10 + one level-set
-step). Meshes: the two short presets at default resolution and the funnel
+three submodels, and the cost per physical step of a discharge: update /
+``flow_every`` + one level-set step, with ``flow_every`` = 10 for the 6-sweep
+updates (the earlier schedule) and 5 for the one-sweep updates (the silo
+scenes' ``fipyseg.silo.DISCHARGE_TIME``). Meshes: the two short presets at default resolution and the funnel
 silo meshed to about 5k, 10k, 20k and 80k cells; ``time ~ cells^b`` fitted.
 
 Part 1 also times the one-sweep update (``flow_sweeps = 1``: flow, energy and
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import json
 import math
 import statistics
 import sys
@@ -151,8 +153,13 @@ def measure(preset: str, cells: int | None, repeat: int, warmup: int, flow_sweep
         "energy_sweep_s": med["energy_s"] / max(sweeps, 1),
         "rheology_sweep_s": med["rheology_s"] / max(sweeps, 1),
         "surface_step_s": med["surface_s"],
-        "per_physical_step_s": update / 10.0 + med["surface_s"],
+        "per_physical_step_s": update / _schedule(flow_sweeps) + med["surface_s"],
     }
+
+
+def _schedule(flow_sweeps: int) -> int:
+    """Steps between flow updates of a discharge whose updates make at most ``flow_sweeps`` sweeps."""
+    return DISCHARGE_TIME["flow_every"] if flow_sweeps == DISCHARGE_TIME["flow_sweeps"] else 10
 
 
 def parse_variant(text: str) -> tuple[int, int, float]:
@@ -215,8 +222,10 @@ def render(results: dict[str, Any]) -> str:
     lines.append(
         f"Measured {results['date']} with `{results['command']}` (median over the timed updates, after "
         f"{results['warmup']} warm-up steps). An update is one re-solution of the quasi-steady flow stage "
-        "(Stokes flow, granular energy, Artoni viscosity) with at most 6 sweeps; a discharge makes one every "
-        "10 steps, so its cost per physical step is update / 10 plus one step of the level set."
+        "(Stokes flow, granular energy, Artoni viscosity) with at most 6 sweeps, or with one sweep (the "
+        f"silo scenes: one every {DISCHARGE_TIME['flow_every']} steps); the cost per physical step of a "
+        "discharge is update / (steps between updates: 10 for 6 sweeps, "
+        f"{DISCHARGE_TIME['flow_every']} for one) plus one step of the level set."
     )
     lines += ["", "Machine:", "", *machine_lines(results["machine"]), ""]
     lines += [
@@ -245,13 +254,14 @@ def render(results: dict[str, Any]) -> str:
             f"Target (issue: flow solver): a coupled flow + energy step on a 10k-cell mesh in under 0.5 s. "
             f"At {r['cells']} cells one update with at most 6 sweeps takes {r['update_s']:.2f} s ({verdict} the "
             f"target; {r['flow_sweep_s']:.2f} s per flow sweep), and {r['per_physical_step_s']:.3f} s per "
-            "physical step of a discharge, where the flow is re-solved every 10 steps.",
+            "physical step of a discharge that re-solves the flow so every 10 steps.",
         ]
         for one in (x for x in ten[1:] if x.get("flow_sweeps_cap") == 1):
             verdict = "meets" if one["update_s"] < 0.5 else "misses"
             lines.append(
-                f"A one-sweep step (flow, energy and viscosity each swept once, the viscosity lagged) takes "
-                f"{one['update_s']:.3f} s at {one['cells']} cells ({verdict} the target)."
+                f"A one-sweep step, the update of the silo scenes (flow, energy and viscosity each swept once, "
+                f"the viscosity lagged), takes {one['update_s']:.3f} s at {one['cells']} cells ({verdict} the "
+                f"target), {one['per_physical_step_s']:.3f} s per physical step."
             )
     ev = results.get("error_vs_runtime")
     if ev:
@@ -290,7 +300,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--error-stop", type=float, default=0.26)
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "performance.md")
     p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--from-json", type=Path, help="render the results of an earlier --json run, measure nothing")
     args = p.parse_args(argv)
+    if args.from_json:
+        results = json.loads(args.from_json.read_text())
+        for r in results["sizes"]:  # the per-step cost under the current schedule
+            cap = r.get("flow_sweeps_cap", 6)
+            r["per_physical_step_s"] = r["update_s"] / _schedule(cap) + r["surface_step_s"]
+        section = render(results)
+        print(section)
+        publish(args.out, SECTION_HEADING, section)
+        return 0
     results: dict[str, Any] = {
         "date": _dt.date.today().isoformat(),
         "command": _command(sys.argv[1:] if argv is None else list(argv)),
