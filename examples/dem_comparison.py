@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import csv
 import io
 import json
 from collections.abc import Sequence
@@ -37,7 +36,7 @@ import numpy as np
 
 from fipyseg.cli import main as cli_main
 from fipyseg.dem import DEM_CASES, reference_curve
-from fipyseg.discharge import nrmse, read_curve, sample_midpoints
+from fipyseg.discharge import nrmse, read_curve, read_outlet, sample_midpoints
 from fipyseg.runner import run_scene
 from fipyseg.scene import load_scene
 
@@ -60,11 +59,7 @@ RUNS: tuple[tuple[str, str, str, tuple[str, ...]], ...] = (
 
 def model_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray, float]:
     """Sample midpoints, normalised fines and the upper end of the last sample (fraction discharged)."""
-    with open(run_dir / "outlet.csv", newline="") as fh:
-        rows = [
-            (int(r["sample"]), float(r["mass_discharged"]), 0.0, float(r["normalized_fines"]))
-            for r in csv.DictReader(fh)
-        ]
+    rows = read_outlet(run_dir / "outlet.csv")
     x, y = sample_midpoints(rows)
     return x, y, rows[-1][1] if rows else 0.0
 

@@ -420,13 +420,9 @@ def k_label(K: float) -> str:
 
 def outlet_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """The outlet curve of a finished discharge run: sample midpoints (-) and normalised fines (-)."""
-    from .discharge import sample_midpoints
+    from .discharge import read_outlet, sample_midpoints
 
-    with open(Path(run_dir) / "outlet.csv", newline="") as fh:
-        rows = [
-            (int(r["sample"]), float(r["mass_discharged"]), float(r["fines_fraction"]), float(r["normalized_fines"]))
-            for r in csv.DictReader(fh)
-        ]
+    rows = read_outlet(Path(run_dir) / "outlet.csv")
     if not rows:
         raise FipysegError(f"{run_dir}/outlet.csv holds no samples (nothing was discharged)")
     return sample_midpoints(rows)

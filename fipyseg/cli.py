@@ -172,10 +172,9 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    import csv
     import json
 
-    from .discharge import nrmse, read_curve, sample_midpoints
+    from .discharge import nrmse, read_curve, read_outlet, sample_midpoints
 
     outlet = args.run_dir / "outlet.csv"
     if not outlet.is_file():
@@ -186,11 +185,7 @@ def _compare(args: argparse.Namespace) -> int:
         ref_x, ref_y = read_curve(args.reference)
     except ValueError as exc:
         raise SceneError("REFERENCE.csv", str(exc)) from None
-    with open(outlet, newline="") as fh:
-        rows = [
-            (int(r["sample"]), float(r["mass_discharged"]), 0.0, float(r["normalized_fines"]))
-            for r in csv.DictReader(fh)
-        ]
+    rows = read_outlet(outlet)
     if not rows:
         raise SceneError("RUN_DIR", f"{str(outlet)!r} holds no samples")
     sim_x, sim_y = sample_midpoints(rows)

@@ -329,6 +329,16 @@ def nrmse(sim_x: Sequence[float], sim_y: Sequence[float], ref_x: Sequence[float]
     return float(np.sqrt(np.mean((at - ry) ** 2)) / np.mean(ry) * 100.0)
 
 
+def read_outlet(path: str | Path) -> list[tuple[int, float, float, float]]:
+    """The rows of an ``outlet.csv`` (:data:`SAMPLE_COLUMNS`): sample, mass discharged (-), fines fraction (-),
+    normalised fines (-)."""
+    with open(path, newline="") as fh:
+        return [
+            (int(r["sample"]), float(r["mass_discharged"]), float(r["fines_fraction"]), float(r["normalized_fines"]))
+            for r in csv.DictReader(fh)
+        ]
+
+
 def sample_midpoints(rows: Sequence[tuple[int, float, float, float]]) -> tuple[np.ndarray, np.ndarray]:
     """Sample rows to ``(mass discharged at the sample midpoint, normalized fines)``."""
     ends = np.array([r[1] for r in rows])
