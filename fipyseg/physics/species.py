@@ -46,6 +46,7 @@ from ..core.registry import Param
 from ..core.submodel import Submodel, fraction_bounds_problem
 from ..errors import SceneError
 from ..geometry.mesh import face_cells
+from .face_flux import FaceFluxTerm
 from .mixture import Mixture
 from .percolation import DiffusionModel, NoDiffusion, PercolationModel
 
@@ -206,6 +207,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.in_source = fp.CellVariable(mesh=m, value=0.0)  # 1/s, explicit inflow of fines
         self.phase_change = fp.CellVariable(mesh=m, value=0.0)  # 1/s, omega_old d(phi)/dt
         self._with_diffusion = not isinstance(self.diffusion, NoDiffusion)
+        self.flux_term = FaceFluxTerm(n_faces)
 
         self.equation = self.build_equation()
         self.solver = fp.LinearLUSolver(tolerance=1e-15)
@@ -219,17 +221,32 @@ class FinesTransport(Submodel, name="fines_transport"):
         self._phys_diff = 0.0
         self._update_coefficients(dt=None)
 
-    def build_equation(self) -> Any:
-        """The FiPy equation of eq. (7) in conservative form, on this submodel's coefficients."""
+    def build_equation(self, convection: str = "face_flux") -> Any:
+        """The FiPy equation of eq. (7) in conservative form, on this submodel's coefficients.
+
+        ``convection = "face_flux"`` (what the submodel solves): the bulk
+        advection and the percolation are one :class:`FaceFluxTerm` of the
+        upwind fluxes. ``"upwind_terms"``: the same fluxes as FiPy
+        ``UpwindConvectionTerm`` of the face coefficient fields
+        ``bulk_coeff``, ``perc_coeff`` and ``perc_reverse`` (the same matrix,
+        assembled about 5 times slower; kept as the reference the tests
+        compare with).
+        """
+        if convection == "face_flux":
+            transport = self.flux_term
+        elif convection == "upwind_terms":
+            transport = fp.UpwindConvectionTerm(coeff=self.bulk_coeff) + fp.UpwindConvectionTerm(coeff=self.perc_coeff)
+            if self._newton:
+                transport = transport + fp.UpwindConvectionTerm(coeff=self.perc_reverse)
+        else:
+            raise ValueError(f"convection must be 'face_flux' or 'upwind_terms', not {convection!r}")
         lhs = (
             fp.TransientTerm(coeff=self.phi_eff)
-            + fp.UpwindConvectionTerm(coeff=self.bulk_coeff)  # div(u phi omega)
-            + fp.UpwindConvectionTerm(coeff=self.perc_coeff)  # div(phi omega w_s g_hat)
+            + transport  # div(u phi omega) + div(phi omega w_s g_hat)
             + fp.ImplicitSourceTerm(coeff=self.out_rate)  # what leaves through the outlet
         )
         rhs = self.in_source - self.phase_change
         if self._newton:
-            lhs = lhs + fp.UpwindConvectionTerm(coeff=self.perc_reverse)
             rhs = rhs + self.newton_source
         if self._with_diffusion:
             rhs = fp.DiffusionTerm(coeff=self.diff_coeff) + rhs  # div(phi D grad omega)
@@ -274,9 +291,11 @@ class FinesTransport(Submodel, name="fines_transport"):
             phi_flux = np.asarray(self.phase_flux.value, dtype=float)
         else:
             phi_flux = np.where(flux >= 0.0, phi[i0], phi[i1]) * flux
-        self.bulk_coeff.setValue(
-            np.where(inner, phi_flux / np.where(self._area > 0, self._area, 1.0), 0.0) * self._normals
-        )
+        bulk = np.where(inner, phi_flux, 0.0)  # m^3/s (m^2/s planar), from cell 0 to cell 1
+        self.bulk_coeff.setValue(bulk / np.where(self._area > 0, self._area, 1.0) * self._normals)
+        terms = self.flux_term
+        terms.clear()
+        terms.add_upwind(bulk)
 
         # percolation: two-point flux f = q(omega_f) a (1 - b), a = omega of the cell
         # the fines leave, b = omega of the cell they enter, omega_f = (a + b)/2
@@ -303,6 +322,7 @@ class FinesTransport(Submodel, name="fines_transport"):
             reverse = np.minimum(-qa * a + 0.5 * dqa * a * (1.0 - b), 0.0)
             remainder = f_k - forward * a - reverse * b
             self.perc_reverse.setValue(sigma * phi_f * reverse * G_HAT[:, None])
+            terms.add_upwind(sigma * phi_f * reverse * self._gn * self._area)
             x = sigma * self._gn * phi_f * self._area * remainder  # oriented from cell 0 to cell 1
             src = np.zeros_like(w)
             np.add.at(src, i0[inner], -x[inner])
@@ -311,6 +331,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         else:
             forward = qa * (1.0 - b)
         self.perc_coeff.setValue(sigma * phi_f * forward * G_HAT[:, None])
+        terms.add_upwind(sigma * phi_f * forward * self._gn * self._area)
         speed = qa * (1.0 - b) * phi_f * np.abs(self._gn)  # normal percolation speed
 
         if self._with_diffusion:

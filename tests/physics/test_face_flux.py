@@ -1,0 +1,85 @@
+"""FaceFluxTerm against FiPy's UpwindConvectionTerm (the same matrix, assembled directly).
+
+The fines transport solves its bulk advection and percolation as one
+:class:`~fipyseg.physics.face_flux.FaceFluxTerm` of upwind fluxes; the
+reference is the formulation with three FiPy ``UpwindConvectionTerm``
+(``FinesTransport.build_equation("upwind_terms")``). Both must give the same
+omega to round-off, on a triangle mesh with fluxes of both signs and in a
+whole hopper run with bulk flow, Newton percolation and outflow.
+"""
+
+from __future__ import annotations
+
+import fipy as fp
+import numpy as np
+import pytest
+
+from fipyseg.geometry.mesh import face_cells
+from fipyseg.physics import FinesTransport
+from fipyseg.physics.face_flux import FaceFluxTerm
+
+from .conftest import make_run
+
+
+def _solve(mesh, transport, source):
+    w = fp.CellVariable(mesh=mesh, value=np.linspace(0.1, 0.9, mesh.numberOfCells), hasOld=True)
+    w.updateOld()
+    eq = fp.TransientTerm(coeff=2.0) + transport + fp.ImplicitSourceTerm(coeff=0.5) == source
+    with np.errstate(invalid="ignore", divide="ignore"):  # FiPy's 0/0 Peclet on faces without flux
+        eq.sweep(var=w, dt=0.05, solver=fp.LinearLUSolver(tolerance=1e-15))
+    return np.array(w.value)
+
+
+def test_face_flux_term_is_the_upwind_convection_matrix():
+    mesh = fp.Tri2D(nx=6, ny=5, dx=0.1, dy=0.1)
+    rng = np.random.default_rng(1)
+    fc = face_cells(mesh)
+    coeffs = [rng.normal(size=(2, mesh.numberOfFaces)) * fc.interior for _ in range(2)]
+    source = fp.CellVariable(mesh=mesh, value=rng.normal(size=mesh.numberOfCells))
+    reference = _solve(
+        mesh,
+        sum(
+            (fp.UpwindConvectionTerm(coeff=fp.FaceVariable(mesh=mesh, rank=1, value=c)) for c in coeffs[1:]),
+            fp.UpwindConvectionTerm(coeff=fp.FaceVariable(mesh=mesh, rank=1, value=coeffs[0])),
+        ),
+        source,
+    )
+    term = FaceFluxTerm(mesh.numberOfFaces)
+    for c in coeffs:
+        term.add_upwind((c * fc.normals).sum(axis=0) * fc.area)
+    np.testing.assert_allclose(_solve(mesh, term, source), reference, rtol=0, atol=1e-13)
+    # the term conserves: the fluxes cancel in the sum over the cells (volume-weighted)
+    w = fp.CellVariable(mesh=mesh, value=rng.random(mesh.numberOfCells))
+    w_old = np.array(w.value)
+    (fp.TransientTerm() + term == 0).solve(var=w, dt=0.1)
+    assert abs(np.sum((np.asarray(w.value) - w_old) * mesh.cellVolumes)) < 1e-15
+    # negation and scaling, as FiPy terms allow
+    assert np.array_equal((-term).c1, -term.c1) and np.array_equal((2.0 * term).c2, 2.0 * term.c2)
+    with pytest.raises(ValueError, match="faces"):
+        (fp.TransientTerm() + FaceFluxTerm(3) == 0).solve(var=w, dt=0.1)
+
+
+class UpwindTermsTransport(FinesTransport, name="test_upwind_terms_fines"):
+    """The fines transport on FiPy's UpwindConvectionTerm (the reference formulation)."""
+
+    def build_equation(self, convection: str = "upwind_terms"):
+        return super().build_equation("upwind_terms")
+
+
+def _hopper_omega(tmp_path, model: str) -> tuple[np.ndarray, float]:
+    run = make_run(tmp_path / model, "hopper-sector", [f"segregation.model={model}", "time.t_end=0.3"])
+    run.manager.run(run.t_end, [])
+    return np.array(run.species.omega.value), run.species.discharged
+
+
+def test_fines_transport_matches_the_upwind_terms_formulation(tmp_path):
+    try:
+        fast, out_fast = _hopper_omega(tmp_path, "fines_transport")
+        reference, out_ref = _hopper_omega(tmp_path, "test_upwind_terms_fines")
+    finally:
+        FinesTransport._registry.pop("test_upwind_terms_fines", None)
+    assert np.ptp(reference) > 0.05  # segregation happened: the comparison is not trivial
+    np.testing.assert_allclose(fast, reference, rtol=0, atol=1e-12)
+    assert out_ref > 0 and out_fast == pytest.approx(out_ref, rel=1e-12)
+    with pytest.raises(ValueError, match="convection"):
+        FinesTransport.build_equation(None, "other")
