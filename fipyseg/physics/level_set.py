@@ -20,7 +20,10 @@ included):
   ``phi_up + grad(phi)_up . (x_f - x_up)``, and the antidiffusive difference
   is limited (Zalesak's limiter, with the local min/max of the old and the
   low-order solution, clipped to [0, 1]) and enters the FiPy equation as the
-  divergence of a face flux. Boundary faces carry outflow of the cell value
+  divergence of a face flux. The stage being explicit, its FiPy equation is
+  a diagonal system; it is evaluated directly, ``phi - dt div(F) / V`` with
+  the same face fluxes F (``fipy_advection = True`` solves the FiPy equation
+  instead; both agree to round-off). Boundary faces carry outflow of the cell value
   and inflow of ``inflow_phi``; both are counted in a ledger. Each stage is
   bounded for Courant number ``dt * max_speed_per_size() <= 1``, so phi stays
   in [0, 1] (Heun's average is a convex combination).
@@ -230,7 +233,10 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         if self.density is not None:
             self.density.provide(self.phi, fields, self.name)
 
-        # work variables of the FiPy equations
+        # work variables of the FiPy equations; the explicit advection stage is the FiPy equation
+        # self._advect, evaluated directly (the same update, without a diagonal solve) unless
+        # fipy_advection is set (tests/physics/test_level_set.py compares both)
+        self.fipy_advection = False
         self._stage = fp.CellVariable(mesh=m, name="phi_stage", value=self.phi.value, hasOld=True)
         self._u_inner = fp.FaceVariable(mesh=m, rank=1, value=np.zeros((2, m.numberOfFaces)))
         self._extra_flux = fp.FaceVariable(mesh=m, rank=1, value=np.zeros((2, m.numberOfFaces)))
@@ -314,18 +320,26 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
             # prelimiting (Zalesak): cancel a correction that runs down the low-order gradient
             anti = np.where(anti * (low[i1] - low[i0]) < 0.0, 0.0, anti)
             anti = self._limit(anti, start, low, dt)
-        ext_total = np.where(inner, anti, bflux)
-        # faces on the symmetry axis of an axisymmetric mesh have no area (and no flux)
-        area = np.where(self._area > 0.0, self._area, 1.0)
-        self._u_inner.setValue(np.where(inner, flux / area, 0.0) * self._normals)
-        self._extra_flux.setValue(ext_total / area * self._normals)
-        self._stage.setValue(start)
-        self._stage.updateOld()
-        self._advect.solve(var=self._stage, dt=dt, solver=self._solver)
-        # the face flux of phi this stage applied (upwind + limited correction; boundary)
+        # the face flux of phi this stage applies (upwind + limited correction; boundary)
         self._stage_flux = np.where(inner, flux * up + anti, bflux)
+        if self.fipy_advection:
+            ext_total = np.where(inner, anti, bflux)
+            # faces on the symmetry axis of an axisymmetric mesh have no area (and no flux)
+            area = np.where(self._area > 0.0, self._area, 1.0)
+            self._u_inner.setValue(np.where(inner, flux / area, 0.0) * self._normals)
+            self._extra_flux.setValue(ext_total / area * self._normals)
+            self._stage.setValue(start)
+            self._stage.updateOld()
+            self._advect.solve(var=self._stage, dt=dt, solver=self._solver)
+            new = np.array(self._stage.value, copy=True)
+        else:
+            # the same explicit update without the diagonal solve: phi - dt div(F) / V
+            div = np.zeros_like(start)
+            np.add.at(div, i0, self._stage_flux)
+            np.add.at(div, i1[inner], -self._stage_flux[inner])
+            new = start - dt * div / vol
         return (
-            np.array(self._stage.value, copy=True),
+            new,
             dt * float(bflux[out].sum()),
             -dt * float(bflux[inn].sum()),
         )
