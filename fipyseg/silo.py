@@ -43,7 +43,15 @@ SHORT_OMEGA0 = (0.05, 0.2, 0.5)
 #: the calibrated flow closure (see the module docstring)
 FLOW_CLOSURE: dict[str, dict[str, Any]] = {
     "flow": {"slip_length": 2.0e-3, "air_wall": "free_slip", "tolerance": 1e-3},
-    "rheology": {"model": "artoni", "air_viscosity": 1e-2, "eta_max": 1e5, "relaxation": 0.7, "tolerance": 1e-2},
+    "rheology": {
+        "model": "artoni",
+        "air_viscosity": 1e-2,
+        "eta_max": 1e5,
+        "friction_limit": 1.0,
+        "cohesion": 10.0,
+        "relaxation": 0.7,
+        "tolerance": 1e-2,
+    },
     "energy": {"model": "granular_energy", "kappa0": 10.0, "zeta0": 1.0, "tolerance": 1e-3},
 }
 
@@ -52,12 +60,17 @@ FLOW_CLOSURE: dict[str, dict[str, Any]] = {
 DISCHARGE_TIME: dict[str, Any] = {
     "t_end": "auto",
     "dt": 1e-3,
-    "cfl": 0.5,
+    "cfl": 0.9,
     "coupling": "staged",
     "flow_every": 5,
     "flow_sweeps": 1,
     "dt_max": 0.05,
 }
+
+
+#: Newton tolerance of the fines (max |change of omega| of the last sweep): the error left is of
+#: the order of its square, so two sweeps a step (measured in bench/bench_discharge.py)
+SPECIES_TOLERANCE = 1e-4
 
 
 def case_name(size: str, regime: str, ratio: str, omega0: float) -> str:
@@ -99,7 +112,12 @@ def discharge_scene(size: str, regime: str, ratio: str, omega0: float) -> dict[s
         # the step follows the bulk flow and the free surface; the percolation is implicit, bounded
         # and conservative at any step, and its speed K d gamma_dot is unbounded where thin layers
         # shear fast at the end of a discharge (measured: rates of 1e5 1/s), so it does not set dt
-        "segregation": {"percolation": "combined", "k_law": "constant", "percolation_cfl_weight": 0.0},
+        "segregation": {
+            "percolation": "combined",
+            "k_law": "constant",
+            "percolation_cfl_weight": 0.0,
+            "tolerance": SPECIES_TOLERANCE,
+        },
         "time": dict(DISCHARGE_TIME),
         "discharge": {},
         "output": {"times": 20},

@@ -34,7 +34,7 @@ def _run(tmp_path_factory, name: str, *sets: str) -> tuple:
 
 @pytest.fixture(scope="module")
 def funnel(tmp_path_factory):
-    return _run(tmp_path_factory, "short-funnel-r4.3-w0.20", "discharge.stop_fraction=0.3")
+    return _run(tmp_path_factory, "short-funnel-r4.3-w0.20")
 
 
 @pytest.fixture(scope="module")
@@ -49,19 +49,21 @@ def _outlet(out):
         return [{k: float(v) for k, v in row.items()} for row in reader]
 
 
-def test_funnel_flow_forms_a_crater_and_conserves(funnel):
+def test_funnel_flow_forms_a_crater_empties_and_conserves(funnel):
     out, s = funnel
-    # measured (992 cells, 554 steps): stagnant share 0.381; at 25 % the surface fell 36.1 mm at the
-    # centre line, 2.0 mm at the wall
+    # measured (992 cells, 2168 steps to 95 %, t = 8.84 s): stagnant share 0.419; at 25 % the surface
+    # fell 34.2 mm at the centre line, 2.6 mm at the wall
     assert s["stagnant_fraction_25"] > 0.25
     assert s["surface_drop_center_25_m"] > 3.0 * max(s["surface_drop_wall_25_m"], 1e-3)
     assert s["solids_conservation_error"] < 1e-10
     assert s["fines_conservation_error"] < 1e-10
     assert 0.0 <= s["omega_min"] and s["omega_max"] <= 1.0
-    assert s["fraction_discharged"] >= 0.3 and s["stop_reason"]
+    # the crater's walls avalanche (the Coulomb bound of the rheology): the silo empties, no stall
+    assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
+    assert s["discharge_time_s"] is not None
     rows = _outlet(out)
-    assert len(rows) == 5  # 18 equal samples, 30 % discharged
-    np.testing.assert_allclose([r["mass_discharged"] for r in rows], np.arange(1, 6) / 18, rtol=1e-5)
+    assert len(rows) == 17  # 18 equal samples, 95 % discharged
+    np.testing.assert_allclose([r["mass_discharged"] for r in rows], np.arange(1, 18) / 18, rtol=1e-5)
     assert all(0.0 <= r["fines_fraction"] <= 1.0 for r in rows)
     for name in ("outlet.png", "omega_25.png", "shear_rate_25.png", "omega_00.png"):
         assert (out / "figures" / name).stat().st_size > 1000
@@ -70,14 +72,14 @@ def test_funnel_flow_forms_a_crater_and_conserves(funnel):
 
 def test_outlet_composition_does_not_depend_on_the_numerical_air_viscosity(funnel, tmp_path_factory):
     # MODEL.md §1: the air viscosity of FLOW_CLOSURE (1e-2 Pa s) only conditions the flow system.
-    # measured (coarse, to 30 %): the samples agree to 4 decimals between 1e-2, 1e-3, 1e-4 and the
-    # physical 1.8e-5 Pa s (viscosity ratio 5.6e9), the stagnant share to 1e-8
+    # measured (coarse, first 30 %): the samples change by 3.4e-4 between 1e-2 and the physical
+    # 1.8e-5 Pa s (viscosity ratio 5.6e9), the stagnant share by 5e-7
     out_ref, s_ref = funnel
     out, s = _run(
         tmp_path_factory, "short-funnel-r4.3-w0.20", "discharge.stop_fraction=0.3", "rheology.air_viscosity=1.8e-5"
     )
-    ref, air = _outlet(out_ref), _outlet(out)
-    assert len(air) == len(ref) == 5
+    ref, air = _outlet(out_ref)[:5], _outlet(out)
+    assert len(air) == len(ref) == 5  # the reference is the whole discharge: its first 30 %
     change = max(abs(a["normalized_fines"] - r["normalized_fines"]) for a, r in zip(air, ref, strict=True))
     assert change < 1e-3
     assert abs(s["stagnant_fraction_25"] - s_ref["stagnant_fraction_25"]) < 1e-4
@@ -86,11 +88,10 @@ def test_outlet_composition_does_not_depend_on_the_numerical_air_viscosity(funne
 
 def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     out, s = mass
-    # measured (1489 cells, 2327 steps): stagnant share 0.021; the outflow stalls at 88.2 % discharged
-    # (a static layer stays on one hopper wall); at 25 % the surface fell 43.7 mm at the centre line
-    # and 22.9 mm at the wall; solids and fines conserved to 3e-15
+    # measured (1489 cells, 1025 steps to 95 %, t = 1.95 s): stagnant share 0.000; at 25 % the surface
+    # fell 42.2 mm at the centre line and 37.6 mm at the wall; solids and fines conserved to 1e-15
     assert s["stagnant_fraction_25"] < 0.05
-    assert s["fraction_discharged"] >= 0.8 and "stalled" in s["stop_reason"]
+    assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
     assert s["solids_conservation_error"] < 5e-3  # the issue's bound; measured at round-off
     assert s["fines_conservation_error"] < 1e-4
     # nearly flat: the centre line falls less than twice as far as the wall (funnel flow: 10 times)
@@ -105,6 +106,17 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     assert 0.15 < mean < 0.3
 
 
+def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
+    # MODEL.md §6, finding 3 (the part reproduced): once the material first above the outlet has
+    # left, the outlet runs short of fines while fines gather in the stagnant zones, and they come
+    # out at the end. measured: 1.42 1.21 1.12 0.98 0.76 0.74 0.66 0.61 0.56 0.56 0.59 0.67 0.86
+    # 0.96 1.12 1.25 1.69 (normalised fines; the first samples are fines-rich, not coarse)
+    y = [r["normalized_fines"] for r in _outlet(funnel[0])]
+    middle = min(y[5:13])  # 28-72 % discharged
+    assert middle < 0.8
+    assert max(y[-2:]) > 1.2 and max(y[-2:]) > middle + 0.5
+
+
 def _max_deviation(out, samples: int) -> float:
     """Largest |normalised fines - 1| over the first ``samples`` outlet samples."""
     return max(abs(r["normalized_fines"] - 1.0) for r in _outlet(out)[:samples])
@@ -112,8 +124,8 @@ def _max_deviation(out, samples: int) -> float:
 
 def test_funnel_flow_segregates_more_at_the_outlet_than_mass_flow(funnel, mass):
     # MODEL.md §6, finding 3, over the first 30 % discharged (5 samples; the funnel run stops there).
-    # measured: funnel 0.479, mass 0.311. Over its whole discharge the mass-flow silo deviates by
-    # 0.652, in its last, partial sample as the outflow stalls
+    # measured: funnel 0.417, mass 0.307. Over its whole discharge the mass-flow silo deviates by
+    # 0.572, in its last sample (the fines are spent)
     funnel_dev = _max_deviation(funnel[0], 5)
     mass_dev = _max_deviation(mass[0], 5)
     assert funnel_dev > 1.2 * mass_dev
@@ -127,8 +139,8 @@ def funnel_cases(tmp_path_factory):
 
 
 def test_outlet_segregation_grows_with_size_ratio_and_falls_with_omega0(funnel, funnel_cases):
-    # MODEL.md §6, finding 3, over the first three samples. measured (coarse): ratio 4.3 0.479 against
-    # ratio 1.9 0.336 (omega0 0.2); omega0 0.05 0.654, 0.2 0.479, 0.5 0.152 (ratio 4.3)
+    # MODEL.md §6, finding 3, over the first three samples. measured (coarse): ratio 4.3 0.417 against
+    # ratio 1.9 0.283 (omega0 0.2); omega0 0.05 0.582, 0.2 0.417, 0.5 0.123 (ratio 4.3)
     dev = {name: _max_deviation(out, 3) for name, out in funnel_cases.items()}
     base = _max_deviation(funnel[0], 3)
     assert base > 1.2 * dev["short-funnel-r1.9-w0.20"]
@@ -136,7 +148,7 @@ def test_outlet_segregation_grows_with_size_ratio_and_falls_with_omega0(funnel, 
 
 
 def test_discharge_resumes_to_the_same_result(tmp_path, monkeypatch):
-    sets = ["discharge.stop_fraction=0.04", "output.checkpoint_steps=20", "output.checkpoint_seconds=0"]
+    sets = ["discharge.stop_fraction=0.08", "output.checkpoint_steps=20", "output.checkpoint_seconds=0"]
     scene = lambda: load_scene("short-funnel-r4.3-w0.20", sets, "coarse")  # noqa: E731
     reference = tmp_path / "reference"
     run_scene(scene(), reference)

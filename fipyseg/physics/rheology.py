@@ -204,6 +204,18 @@ class ArtoniRheology(Rheology, name="artoni"):
     and the sweeps cycle between both sides: measured in the silo start-up).
     ``cap = "hard"``: the exponent is clipped at ``ln(eta_max / (eta0 rho_g dbar^2))``.
 
+    **[project choice]** ``friction_limit`` = mu_c > 0 adds a Coulomb bound on
+    the shear stress, ``|tau| <= mu_c p``: ``eta_g = 1 / (1 / eta + 1 / eta_c)``
+    with ``eta_c = mu_c max(p, 0) / sqrt(gamma_dot^2 + gamma_min^2) + eta_min``
+    (:meth:`coulomb_viscosity`; ``p`` and ``gamma_dot`` lagged, from the last
+    flow sweep). The law alone has no yield: material at rest is at the cap
+    however steep its free surface, so a funnel-flow crater keeps vertical
+    walls and the outlet draws air (measured: a coarse funnel-flow discharge
+    slowed down after a quarter discharged and had reached 50 % after 2793
+    steps). Under the bound a face steeper than the friction angle yields and
+    avalanches, while deep static material (high ``p``, small shear rate)
+    keeps the capped viscosity. Requires then ``shear_rate`` and ``pressure``.
+
     ``coupling = "one_way"`` (the paper): ``dbar`` is the mean diameter of the
     initial mixture. ``"two_way"``: ``dbar = omega d_f + (1 - omega) d_c`` from
     the local ``omega`` field (clipped to [0, 1]); the submodel then also
@@ -223,16 +235,30 @@ class ArtoniRheology(Rheology, name="artoni"):
         "coupling": Param(
             "one_way", str, choices=("one_way", "two_way"), doc="dbar of the initial mixture, or from local omega"
         ),
+        "friction_limit": Param(
+            0.0, float, 0.0, None, doc="mu_c of the Coulomb bound eta_g <= mu_c p / |gamma_dot| (0 = no bound, -)"
+        ),
+        "shear_rate_min": Param(
+            1e-3, float, 0.0, None, open_low=True, unit="1/s", doc="regularisation of |gamma_dot| in the bound (1/s)"
+        ),
+        "cohesion": Param(0.0, float, 0.0, None, unit="Pa", doc="yield stress c of the bound at p = 0 (Pa)"),
+        "eta_min": Param(1e-3, float, 0.0, None, open_low=True, unit="Pa s", doc="floor of the bound (Pa s)"),
     }
 
     def __init__(self, **params: Any) -> None:
         super().__init__(**params)
         two_way = self.p["coupling"] == "two_way"
         # instance attributes: what the scene's dependency order sees
-        self.requires = ("theta", "omega") if two_way else ("theta",)
+        requires = ("theta", "omega") if two_way else ("theta",)
+        if self.p["friction_limit"] > 0.0:
+            requires += ("shear_rate", "pressure")
+            self.lagged = ("shear_rate", "pressure")
+        self.requires = requires
         self.provides = ("viscosity", "mean_diameter") if two_way else ("viscosity",)
         self.theta = None
         self.omega = None
+        self.shear_rate = None
+        self.pressure = None
 
     def setup(self, mesh: Any, fields: FieldRegistry, context: dict[str, Any]) -> None:
         super().setup(mesh, fields, context)
@@ -246,6 +272,9 @@ class ArtoniRheology(Rheology, name="artoni"):
         self.theta = self.fields["theta"]
         if "omega" in self.requires:
             self.omega = self.fields["omega"]
+        if "pressure" in self.requires:
+            self.shear_rate = self.fields["shear_rate"]
+            self.pressure = self.fields["pressure"]
         super().link()
 
     def diameter(self) -> np.ndarray:
@@ -279,12 +308,29 @@ class ArtoniRheology(Rheology, name="artoni"):
             eta = p["eta_max"] * np.exp(-np.logaddexp(0.0, x))
             share = np.exp(-np.logaddexp(0.0, -x))
             deta = np.where(th > p["theta_min"], -eta * share * theta_star / theta_c**2, 0.0)
+        else:
+            capped = exponent >= exponent_max
+            eta = prefactor * np.exp(np.minimum(exponent, exponent_max))
+            free = ~capped & (th > p["theta_min"])
+            deta = np.where(free, -eta * theta_star / theta_c**2, 0.0)
+        if self.pressure is None:
             return eta, deta
-        capped = exponent >= exponent_max
-        eta = prefactor * np.exp(np.minimum(exponent, exponent_max))
-        free = ~capped & (th > p["theta_min"])
-        deta = np.where(free, -eta * theta_star / theta_c**2, 0.0)
-        return eta, deta
+        # Coulomb bound, blended harmonically: 1/eta_g = 1/eta + 1/eta_c, so that
+        # d eta_g / d theta = (eta_g / eta)^2 d eta / d theta
+        bound = self.coulomb_viscosity()
+        total = 1.0 / (1.0 / eta + 1.0 / bound)
+        return total, deta * (total / eta) ** 2
+
+    def coulomb_viscosity(self) -> np.ndarray:
+        """``eta_c = (c + mu_c max(p, 0)) / sqrt(gamma_dot^2 + gamma_min^2) + eta_min`` per cell (Pa s).
+
+        The Mohr-Coulomb limit of the shear stress, ``|tau| <= c + mu_c p``
+        (``c`` = ``cohesion``), from the last flow sweep's pressure and shear rate.
+        """
+        p = self.p
+        gd = np.abs(np.asarray(self.shear_rate.value, dtype=float))
+        pr = np.maximum(np.asarray(self.pressure.value, dtype=float), 0.0)
+        return (p["cohesion"] + p["friction_limit"] * pr) / np.sqrt(gd**2 + p["shear_rate_min"] ** 2) + p["eta_min"]
 
     def sweep(self, dt: float) -> float:
         residual = super().sweep(dt)

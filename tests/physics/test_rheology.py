@@ -198,6 +198,34 @@ def test_artoni_derivative_against_finite_differences():
     assert np.all(deta < 0.0)
 
 
+def test_artoni_coulomb_bound_is_a_harmonic_blend_with_the_frictional_viscosity():
+    # eta_c = mu_c max(p, 0) / sqrt(gd^2 + gd_min^2) + eta_min, blended as 1/eta_g = 1/eta + 1/eta_c
+    theta = np.array([1e-6, 0.05, 0.1, 0.2, 0.2, 1.0])
+    shear = np.array([0.0, 1e-2, 1.0, 10.0, 10.0, 100.0])
+    pressure = np.array([500.0, 200.0, 700.0, 0.0, -50.0, 1e3])
+    rheo = ArtoniRheology(friction_limit=0.8, shear_rate_min=1e-3, eta_min=2e-3, theta_min=1e-9)
+    assert set(rheo.requires) == {"theta", "shear_rate", "pressure"}
+    assert set(rheo.lagged) == {"shear_rate", "pressure"}
+    plain, _ = _built(ArtoniRheology(theta_min=1e-9), theta.size, theta=theta)
+    eta_a, deta_a = plain.granular_viscosity()
+    rheo, _ = _built(rheo, theta.size, theta=theta, shear_rate=shear, pressure=pressure)
+    eta, deta = rheo.granular_viscosity()
+    bound = 0.8 * np.maximum(pressure, 0.0) / np.sqrt(shear**2 + 1e-6) + 2e-3
+    np.testing.assert_allclose(rheo.coulomb_viscosity(), bound, rtol=1e-14)
+    np.testing.assert_allclose(eta, 1.0 / (1.0 / eta_a + 1.0 / bound), rtol=1e-13)
+    # the shear stress never exceeds the frictional one (plus the floor's share)
+    assert np.all(eta * shear <= 0.8 * np.maximum(pressure, 0.0) + 2e-3 * shear + 1e-12)
+    # at p <= 0 (the free surface) the granular viscosity is the floor, whatever theta
+    np.testing.assert_allclose(eta[3:5], 1.0 / (1.0 / eta_a[3:5] + 1.0 / 2e-3), rtol=1e-13)
+    # d eta_g / d theta: the chain rule through the blend, against central differences
+    np.testing.assert_allclose(deta, deta_a * (eta / eta_a) ** 2, rtol=1e-13)
+    h = 1e-5 * theta
+    fd = (rheo.granular_viscosity(theta + h)[0] - rheo.granular_viscosity(theta - h)[0]) / (2 * h)
+    np.testing.assert_allclose(deta[1:], fd[1:], rtol=1e-4)
+    # without the bound (the default) nothing changes and no flow field is needed
+    assert ArtoniRheology().requires == ("theta",)
+
+
 def test_artoni_needs_a_mixture():
     with pytest.raises(SceneError, match="mixture"):
         _built(ArtoniRheology(), 1, mixture=None, theta=np.array([0.1]))

@@ -69,6 +69,7 @@ def test_one_closure_gives_funnel_and_mass_flow(tmp_path, preset, regime_kind):
     run.run(30.0)
     assert run.stop_reason is not None, "the silo did not reach 26 % discharged"
     assert regime.value is not None
+    print(f"{preset}: stagnant share {regime.value:.3f} after {run.step} steps")
     if regime_kind == "funnel":
         assert regime.value > 0.25
     else:
@@ -80,7 +81,8 @@ def test_one_closure_gives_funnel_and_mass_flow(tmp_path, preset, regime_kind):
 
 
 def test_closed_outlet_holds_the_material(tmp_path):
-    # measured: max speed ~1e-? m/s after 1 s with the outlet closed
+    # measured: max granular speed 1.2e-7 m/s after 1 s with the outlet closed, 2.5e-8 of the solids
+    # carried out through the top by the air
     run, flow, surface, sampler, _ = flow_run(
         tmp_path, "short-funnel", outlet={"outlet_mode": "closed"}, stop_fraction=2.0, flow_every=1
     )
