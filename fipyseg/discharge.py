@@ -346,18 +346,53 @@ def sample_midpoints(rows: Sequence[tuple[int, float, float, float]]) -> tuple[n
     return 0.5 * (starts + ends), np.array([r[3] for r in rows])
 
 
+#: half-width of the band around 1 of a pseudo-steady stage (normalised fines)
+STEADY_BAND = 0.15
+
+
+def steady_stage(
+    rows: Sequence[tuple[int, float, float, float]], band: float = STEADY_BAND
+) -> tuple[float, float] | None:
+    """The pseudo-steady stage of an outlet curve: the longest run of consecutive samples within ``band`` of 1.
+
+    Returns the fractions discharged ``(start, end)`` at the start of its
+    first sample and the end of its last one (0..1), or None when no sample
+    lies within the band. The stage before it is the initial transient, the
+    one after it the final transient (MODEL.md §6: about 18 % and 78 % for
+    the tall silos). Ties go to the earliest run.
+    """
+    best: tuple[int, int] | None = None
+    start = None
+    for k, row in enumerate([*rows, None]):
+        inside = row is not None and abs(row[3] - 1.0) <= band + 1e-12  # inclusive, up to round-off
+        if inside and start is None:
+            start = k
+        elif not inside and start is not None:
+            if best is None or k - start > best[1] - best[0]:
+                best = (start, k)
+            start = None
+    if best is None:
+        return None
+    first, stop = best
+    return (float(rows[first - 1][1]) if first > 0 else 0.0, float(rows[stop - 1][1]))
+
+
 def summary_of_samples(rows: Sequence[tuple[int, float, float, float]]) -> dict[str, Any]:
-    """Scalar measures of an outlet curve: max deviation from 1 and where it lies."""
+    """Scalar measures of an outlet curve: max deviation from 1, where it lies, the pseudo-steady stage."""
     if not rows:
         return {"samples": 0}
     norm = np.array([r[3] for r in rows])
     k = int(np.argmax(np.abs(norm - 1.0)))
+    stage = steady_stage(rows)
     return {
         "samples": len(rows),
         "max_abs_deviation": float(np.abs(norm - 1.0).max()),
         "max_deviation_at": float(rows[k][1]),
         "first_normalized_fines": float(norm[0]),
         "last_normalized_fines": float(norm[-1]),
+        "steady_stage_band": STEADY_BAND,
+        "steady_stage_start": stage[0] if stage else None,
+        "steady_stage_end": stage[1] if stage else None,
     }
 
 

@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fipyseg.discharge import cut_samples, nrmse, read_curve, sample_midpoints, stagnant_fraction
+from fipyseg.discharge import (
+    cut_samples,
+    nrmse,
+    read_curve,
+    sample_midpoints,
+    stagnant_fraction,
+    steady_stage,
+    summary_of_samples,
+)
 
 
 def test_uniform_outflow_gives_equal_samples_at_omega0():
@@ -127,3 +135,24 @@ def test_discharge_stop_on_fraction_and_on_a_stalled_outflow():
         s2.on_step(run2)
         st2.on_step(run2)
     assert run2.stop_reason == "95% of the solids discharged" and run2.t == pytest.approx(0.95, abs=0.011)
+
+
+def _rows(values):
+    n = len(values)
+    return [(k + 1, (k + 1) / n, 0.2 * v, v) for k, v in enumerate(values)]
+
+
+def test_steady_stage_is_the_longest_run_within_the_band():
+    # 10 samples of 0.1: transient, steady from 20 % to 80 %, transient
+    rows = _rows([1.4, 1.2, 1.1, 0.9, 1.0, 1.05, 0.95, 1.14, 0.7, 1.6])
+    assert steady_stage(rows) == pytest.approx((0.2, 0.8))
+    # a longer run later wins over a short one first; ties go to the first
+    assert steady_stage(_rows([1.0, 1.3, 1.0, 1.0, 1.3])) == pytest.approx((0.4, 0.8))
+    assert steady_stage(_rows([1.0, 1.3, 1.0])) == pytest.approx((0.0, 1.0 / 3.0))
+    # the band is inclusive, and its width is a parameter
+    assert steady_stage(_rows([1.15, 0.85])) == pytest.approx((0.0, 1.0))
+    assert steady_stage(_rows([1.3, 1.3])) is None
+    assert steady_stage(_rows([1.3, 1.3]), band=0.3) == pytest.approx((0.0, 1.0))
+    summary = summary_of_samples(rows)
+    assert summary["steady_stage_start"] == pytest.approx(0.2) and summary["steady_stage_end"] == pytest.approx(0.8)
+    assert summary["steady_stage_band"] == 0.15

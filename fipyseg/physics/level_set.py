@@ -22,7 +22,7 @@ included):
   low-order solution, clipped to [0, 1]) and enters the FiPy equation as the
   divergence of a face flux. The stage being explicit, its FiPy equation is
   a diagonal system; it is evaluated directly, ``phi - dt div(F) / V`` with
-  the same face fluxes F (``fipy_advection = True`` solves the FiPy equation
+  the same face fluxes F (``fipy_terms = True`` solves the FiPy equation
   instead; both agree to round-off). Boundary faces carry outflow of the cell value
   and inflow of ``inflow_phi``; both are counted in a ledger. Each stage is
   bounded for Courant number ``dt * max_speed_per_size() <= 1``, so phi stays
@@ -40,7 +40,10 @@ included):
   linearisation ``(1 - b*) a - a* b + a* b*`` of ``a (1 - b)`` is two FiPy
   ``UpwindConvectionTerm`` (one carrying phi_from forward, one phi_to
   back, both upwind: an M-matrix) plus the divergence of an explicit face
-  flux, with ``TransientTerm`` and ``DiffusionTerm``. The converged
+  flux, with ``TransientTerm`` and ``DiffusionTerm`` (solved with both
+  upwind parts as one :class:`~fipyseg.physics.face_flux.FaceFluxTerm` and
+  the explicit divergence as a cell source; ``fipy_terms = True`` uses
+  FiPy's own terms, the same result to round-off). The converged
   nonlinear step is monotone, with 0 and 1 as solutions, so phi stays in
   [0, 1] (the former linearisation, upwind in phi_from with the lagged
   speed 1 - phi_to, kept only phi >= 0: it overshot 1 by 1e-4 in the
@@ -81,6 +84,7 @@ from ..core.registry import Param
 from ..core.submodel import Submodel, fraction_bounds_problem
 from ..geometry.mesh import face_cells
 from .domain import DENSITY_PARAMS, BlendedDensity, check_density_pair
+from .face_flux import FaceFluxTerm
 
 #: initial interfaces a scene can name (``domain.initial_shape``)
 INITIAL_SHAPES = ("flat", "disk", "slotted_disk")
@@ -233,10 +237,11 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         if self.density is not None:
             self.density.provide(self.phi, fields, self.name)
 
-        # work variables of the FiPy equations; the explicit advection stage is the FiPy equation
-        # self._advect, evaluated directly (the same update, without a diagonal solve) unless
-        # fipy_advection is set (tests/physics/test_level_set.py compares both)
-        self.fipy_advection = False
+        # work variables of the FiPy equations. fipy_terms = False (default): the explicit advection
+        # stage self._advect is evaluated directly (the same update, without a diagonal solve) and
+        # the re-initialisation's upwind fluxes are one FaceFluxTerm; True: FiPy's own terms
+        # (tests/physics/test_level_set.py checks that both agree to round-off)
+        self.fipy_terms = False
         self._stage = fp.CellVariable(mesh=m, name="phi_stage", value=self.phi.value, hasOld=True)
         self._u_inner = fp.FaceVariable(mesh=m, rank=1, value=np.zeros((2, m.numberOfFaces)))
         self._extra_flux = fp.FaceVariable(mesh=m, rank=1, value=np.zeros((2, m.numberOfFaces)))
@@ -258,8 +263,15 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         forward = fp.UpwindConvectionTerm(coeff=self._compress_from, var=self._stage)
         back = fp.UpwindConvectionTerm(coeff=self._compress_to, var=self._stage)
         compress = forward + back + self._compress_rest.divergence
-        self._reinit = fp.TransientTerm(var=self._stage) + compress == fp.DiffusionTerm(
+        self._reinit_fipy = fp.TransientTerm(var=self._stage) + compress == fp.DiffusionTerm(
             coeff=self._eps_face, var=self._stage
+        )
+        # the same equation with both upwind parts as one FaceFluxTerm and the explicit part's
+        # divergence evaluated in NumPy (a cell source)
+        self._compress_term = FaceFluxTerm(m.numberOfFaces, var=self._stage)
+        self._compress_rest_div = fp.CellVariable(mesh=m, value=0.0)
+        self._reinit = fp.TransientTerm(var=self._stage) + self._compress_term + self._compress_rest_div == (
+            fp.DiffusionTerm(coeff=self._eps_face, var=self._stage)
         )
         self.dtau = self.p["reinit_dtau_factor"] * float(self.h.min())
         self._solver = fp.LinearLUSolver(tolerance=1e-15)
@@ -322,7 +334,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
             anti = self._limit(anti, start, low, dt)
         # the face flux of phi this stage applies (upwind + limited correction; boundary)
         self._stage_flux = np.where(inner, flux * up + anti, bflux)
-        if self.fipy_advection:
+        if self.fipy_terms:
             ext_total = np.where(inner, anti, bflux)
             # faces on the symmetry axis of an axisymmetric mesh have no area (and no flux)
             area = np.where(self._area > 0.0, self._area, 1.0)
@@ -423,10 +435,22 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
                 phi = np.array(self._stage.value, copy=True)
                 a, b = phi[away], phi[toward]
                 # s a (1 - b) ~ s (1 - b*) a - s a* b + s a* b*: both implicit parts upwind (an M-matrix)
-                self._compress_from.setValue(s * (1.0 - b) * n)
-                self._compress_to.setValue(-s * a * n)
-                self._compress_rest.setValue(s * a * b * n)
-                self._reinit.solve(var=self._stage, dt=self.dtau, solver=self._solver)
+                if self.fipy_terms:
+                    self._compress_from.setValue(s * (1.0 - b) * n)
+                    self._compress_to.setValue(-s * a * n)
+                    self._compress_rest.setValue(s * a * b * n)
+                    self._reinit_fipy.solve(var=self._stage, dt=self.dtau, solver=self._solver)
+                else:
+                    term = self._compress_term
+                    term.clear()
+                    term.add_upwind(s * (1.0 - b) * self._area)
+                    term.add_upwind(-s * a * self._area)
+                    rest = s * a * b * self._area  # from cell 0 to cell 1; zero on boundary faces
+                    div = np.zeros_like(phi)
+                    np.add.at(div, i0, rest)
+                    np.add.at(div, i1[inner], -rest[inner])
+                    self._compress_rest_div.setValue(div / self._volume)
+                    self._reinit.solve(var=self._stage, dt=self.dtau, solver=self._solver)
                 self.newton_iterations_max = max(self.newton_iterations_max, k + 1)
                 if np.max(np.abs(np.asarray(self._stage.value) - phi)) < 1e-12:
                     break

@@ -206,6 +206,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.out_rate = fp.CellVariable(mesh=m, value=0.0)  # 1/s, implicit outflow
         self.in_source = fp.CellVariable(mesh=m, value=0.0)  # 1/s, explicit inflow of fines
         self.phase_change = fp.CellVariable(mesh=m, value=0.0)  # 1/s, omega_old d(phi)/dt
+        self.source = fp.CellVariable(mesh=m, value=0.0)  # 1/s, the three above summed
         self._with_diffusion = not isinstance(self.diffusion, NoDiffusion)
         self.flux_term = FaceFluxTerm(n_faces)
 
@@ -226,7 +227,7 @@ class FinesTransport(Submodel, name="fines_transport"):
 
         ``convection = "face_flux"`` (what the submodel solves): the bulk
         advection and the percolation are one :class:`FaceFluxTerm` of the
-        upwind fluxes. ``"upwind_terms"``: the same fluxes as FiPy
+        upwind fluxes and the explicit sources one cell variable. ``"upwind_terms"``: the same fluxes as FiPy
         ``UpwindConvectionTerm`` of the face coefficient fields
         ``bulk_coeff``, ``perc_coeff`` and ``perc_reverse`` (the same matrix,
         assembled about 5 times slower; kept as the reference the tests
@@ -245,9 +246,12 @@ class FinesTransport(Submodel, name="fines_transport"):
             + transport  # div(u phi omega) + div(phi omega w_s g_hat)
             + fp.ImplicitSourceTerm(coeff=self.out_rate)  # what leaves through the outlet
         )
-        rhs = self.in_source - self.phase_change
-        if self._newton:
-            rhs = rhs + self.newton_source
+        if convection == "face_flux":
+            rhs = self.source  # one cell source instead of FiPy's sum of three variables
+        else:
+            rhs = self.in_source - self.phase_change
+            if self._newton:
+                rhs = rhs + self.newton_source
         if self._with_diffusion:
             rhs = fp.DiffusionTerm(coeff=self.diff_coeff) + rhs  # div(phi D grad omega)
         return lhs == rhs
@@ -356,6 +360,10 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.phi_eff.setValue(phi_eff)
         if dt is not None:
             self.phase_change.setValue(np.asarray(self.omega.old.value) * (phi_eff - self._phi_eff_old) / dt)
+        source = np.asarray(self.in_source.value) - np.asarray(self.phase_change.value)
+        if self._newton:
+            source = source + np.asarray(self.newton_source.value)
+        self.source.setValue(source)
         self._num_diff = float(
             np.max(
                 0.5

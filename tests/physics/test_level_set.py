@@ -329,18 +329,18 @@ def test_fines_carried_by_the_phase_flux_stay_uniform_bounded_and_conserved(tmp_
     assert run.stats.steps > 10
 
 
-def test_direct_advection_update_is_the_fipy_equation(tmp_path):
-    """The advection stage evaluated directly equals the FiPy equation it stands for (round-off)."""
+def test_direct_advection_and_face_flux_reinitialisation_are_the_fipy_equations(tmp_path):
+    """Advection evaluated directly and re-initialisation on a FaceFluxTerm equal FiPy's terms (round-off)."""
     runs = {}
-    for fipy_advection in (False, True):
-        ls = _small_case(tmp_path / str(fipy_advection), 0.05, "single_vortex", initial_shape="disk", reinit_every=3)
-        ls.fipy_advection = fipy_advection
+    for fipy_terms in (False, True):
+        ls = _small_case(tmp_path / str(fipy_terms), 0.05, "single_vortex", initial_shape="disk", reinit_every=3)
+        ls.fipy_terms = fipy_terms
         dt = 0.9 / ls.max_speed_per_size()
         for k in range(8):
             ls.begin_step(k * dt, dt)
             ls.sweep(dt)
             ls.advance(dt)
-        runs[fipy_advection] = (np.array(ls.phi.value), np.array(ls.phase_flux.value))
+        runs[fipy_terms] = (np.array(ls.phi.value), np.array(ls.phase_flux.value))
     assert np.ptp(runs[True][0]) > 0.9  # an interface was moved
     np.testing.assert_allclose(runs[False][0], runs[True][0], rtol=0, atol=1e-13)
     np.testing.assert_allclose(runs[False][1], runs[True][1], rtol=0, atol=1e-13)
