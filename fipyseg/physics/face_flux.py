@@ -17,7 +17,19 @@ coefficient, ``alpha`` its upwind weight). Only interior faces carry a flux;
 what crosses the boundary belongs in source terms. Several upwind fluxes are
 one term: :meth:`FaceFluxTerm.add_upwind` adds ``G`` to ``c1`` where
 ``G > 0`` and to ``c2`` where ``G < 0``, as ``UpwindConvectionTerm`` does
-(``tests/physics/test_face_flux.py`` checks both against each other).
+(``tests/physics/test_face_flux.py`` checks both against each other);
+:meth:`FaceFluxTerm.add_diffusion` adds a two-point diffusive flux, as
+FiPy's ``DiffusionTerm`` assembles it without boundary conditions.
+
+:class:`CellCoefficientTerm` does the same for the cell terms: the transient
+term, an implicit sink and an explicit source of one equation,
+
+    a v / dt + c v - s    (per unit volume; on the left-hand side)
+
+with the old value weighted by ``a_old``, assembled as one diagonal and one
+right-hand side instead of FiPy's ``TransientTerm``, ``ImplicitSourceTerm``
+and source variable, each of which builds and adds its own sparse matrix
+through lazily evaluated coefficient variables.
 """
 
 from __future__ import annotations
@@ -25,9 +37,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from fipy.terms.cellTerm import CellTerm
 from fipy.terms.faceTerm import FaceTerm
 
-__all__ = ["FaceFluxTerm"]
+__all__ = ["CellCoefficientTerm", "FaceFluxTerm"]
 
 
 class FaceFluxTerm(FaceTerm):
@@ -74,6 +87,15 @@ class FaceFluxTerm(FaceTerm):
         self.c1 += np.maximum(flux, 0.0)
         self.c2 += np.minimum(flux, 0.0)
 
+    def add_diffusion(self, conductance: np.ndarray) -> None:
+        """Add the diffusive flux ``g (v_1 - v_2)`` of the face conductances ``g = D A / d`` (m^3/s).
+
+        Zero ``g`` on the boundary faces gives FiPy's natural (no-flux) condition.
+        """
+        g = np.asarray(conductance, dtype=float)
+        self.c1 += g
+        self.c2 -= g
+
     # -- FiPy's term interface ------------------------------------------------------------
     def _checkVar(self, var: Any) -> None:
         FaceTerm._checkVar(self, var)
@@ -91,3 +113,79 @@ class FaceFluxTerm(FaceTerm):
         from fipy.solvers import DefaultAsymmetricSolver
 
         return solver or DefaultAsymmetricSolver(*args, **kwargs)
+
+
+class CellCoefficientTerm(CellTerm):
+    """``a v / dt + c v - s`` per unit volume, the old value weighted by ``a_old`` (module docstring).
+
+    The arrays ``transient`` (a), ``transient_old`` (a_old), ``implicit`` (c,
+    1/s) and ``source`` (s, units of v per second) are read at every
+    assembly. The matrix is ``V (a / dt + c)`` on the diagonal and the
+    right-hand side ``V (a_old v_old / dt + s)``, ``V`` the cell volumes: the
+    sum of FiPy's ``TransientTerm(a)`` (with ``a_old = a``),
+    ``ImplicitSourceTerm(c)`` (``c >= 0``, which FiPy puts on the diagonal)
+    and the source ``s`` on the right-hand side.
+
+    Parameters
+    ----------
+    n_cells
+        Number of cells of the mesh.
+    var
+        The FiPy variable the term applies to (optional, as for FiPy's terms).
+    """
+
+    def __init__(self, n_cells: int, var: Any = None) -> None:
+        CellTerm.__init__(self, coeff=1.0, var=var)
+        self.transient = np.zeros(n_cells)
+        self.transient_old = np.zeros(n_cells)
+        self.implicit = np.zeros(n_cells)
+        self.source = np.zeros(n_cells)
+
+    def __repr__(self) -> str:
+        return f"CellCoefficientTerm(cells={self.source.size})"
+
+    def _scaled(self, factor: float) -> CellCoefficientTerm:
+        out = CellCoefficientTerm(self.source.size, var=self.var)
+        out.transient, out.transient_old = factor * self.transient, factor * self.transient_old
+        out.implicit, out.source = factor * self.implicit, factor * self.source
+        return out
+
+    def __neg__(self) -> CellCoefficientTerm:
+        return self._scaled(-1.0)
+
+    def __mul__(self, other: Any) -> CellCoefficientTerm:
+        if not isinstance(other, (int, float)):
+            return NotImplemented
+        return self._scaled(float(other))
+
+    __rmul__ = __mul__
+
+    # -- FiPy's term interface ------------------------------------------------------------
+    def _checkVar(self, var: Any) -> None:
+        CellTerm._checkVar(self, var)
+        if self.source.size != var.mesh.numberOfCells:
+            raise ValueError(f"CellCoefficientTerm has {self.source.size} cells, the mesh {var.mesh.numberOfCells}")
+
+    def _checkDt(self, dt: Any) -> float:
+        if dt is None:
+            if np.any(self.transient) or np.any(self.transient_old):
+                raise TypeError("`dt` must be specified.")
+            return 1.0
+        return float(dt)
+
+    def _buildMatrix(
+        self,
+        var: Any,
+        SparseMatrix: Any,  # noqa: N803 (FiPy's argument name)
+        boundaryConditions: Any = (),  # noqa: N803
+        dt: Any = None,
+        transientGeomCoeff: Any = None,  # noqa: N803
+        diffusionGeomCoeff: Any = None,  # noqa: N803
+    ) -> tuple[Any, Any, np.ndarray]:
+        dt = self._checkDt(dt)
+        volume = np.asarray(var.mesh.cellVolumes)
+        old = np.asarray(var.old.value, dtype=float)
+        b = volume * (self.transient_old * old / dt + self.source)
+        matrix = self._getMatrix(SparseMatrix=SparseMatrix, mesh=var.mesh, nonZerosPerRow=1)
+        matrix.addAtDiagonal(volume * (self.transient / dt + self.implicit))
+        return (var, matrix, b)

@@ -41,9 +41,12 @@ included):
   ``UpwindConvectionTerm`` (one carrying phi_from forward, one phi_to
   back, both upwind: an M-matrix) plus the divergence of an explicit face
   flux, with ``TransientTerm`` and ``DiffusionTerm`` (solved with both
-  upwind parts as one :class:`~fipyseg.physics.face_flux.FaceFluxTerm` and
-  the explicit divergence as a cell source; ``fipy_terms = True`` uses
-  FiPy's own terms, the same result to round-off). The converged
+  upwind parts and the diffusion as one
+  :class:`~fipyseg.physics.face_flux.FaceFluxTerm`, and the transient term
+  and the explicit divergence as one
+  :class:`~fipyseg.physics.face_flux.CellCoefficientTerm`;
+  ``fipy_terms = True`` uses FiPy's own terms, the same result to
+  round-off). The converged
   nonlinear step is monotone, with 0 and 1 as solutions, so phi stays in
   [0, 1] (the former linearisation, upwind in phi_from with the lagged
   speed 1 - phi_to, kept only phi >= 0: it overshot 1 by 1e-4 in the
@@ -84,7 +87,7 @@ from ..core.registry import Param
 from ..core.submodel import Submodel, fraction_bounds_problem
 from ..geometry.mesh import face_cells
 from .domain import DENSITY_PARAMS, BlendedDensity, check_density_pair
-from .face_flux import FaceFluxTerm
+from .face_flux import CellCoefficientTerm, FaceFluxTerm
 
 #: initial interfaces a scene can name (``domain.initial_shape``)
 INITIAL_SHAPES = ("flat", "disk", "slotted_disk")
@@ -266,13 +269,13 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self._reinit_fipy = fp.TransientTerm(var=self._stage) + compress == fp.DiffusionTerm(
             coeff=self._eps_face, var=self._stage
         )
-        # the same equation with both upwind parts as one FaceFluxTerm and the explicit part's
-        # divergence evaluated in NumPy (a cell source)
+        # the same equation with both upwind parts and the diffusion as one FaceFluxTerm, and the
+        # transient term and the explicit part's divergence (evaluated in NumPy) as one cell term
         self._compress_term = FaceFluxTerm(m.numberOfFaces, var=self._stage)
-        self._compress_rest_div = fp.CellVariable(mesh=m, value=0.0)
-        self._reinit = fp.TransientTerm(var=self._stage) + self._compress_term + self._compress_rest_div == (
-            fp.DiffusionTerm(coeff=self._eps_face, var=self._stage)
-        )
+        self._reinit_cells = CellCoefficientTerm(m.numberOfCells, var=self._stage)
+        self._reinit_cells.transient[:] = 1.0
+        self._reinit_cells.transient_old[:] = 1.0
+        self._reinit = self._reinit_cells + self._compress_term == 0.0
         self.dtau = self.p["reinit_dtau_factor"] * float(self.h.min())
         self._solver = fp.LinearLUSolver(tolerance=1e-15)
 
@@ -428,6 +431,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
             self._eps_face.setValue(self._eps_f * fit)
         toward = np.where(s >= 0.0, i1, i0)  # the cell n_hat points to, across each face
         away = np.where(s >= 0.0, i0, i1)
+        conductance = np.where(inner, np.asarray(self._eps_face.value) * self._area / self._dist, 0.0)
         n = self._normals
         for _ in range(steps):
             self._stage.updateOld()
@@ -443,13 +447,14 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
                 else:
                     term = self._compress_term
                     term.clear()
+                    term.add_diffusion(conductance)
                     term.add_upwind(s * (1.0 - b) * self._area)
                     term.add_upwind(-s * a * self._area)
                     rest = s * a * b * self._area  # from cell 0 to cell 1; zero on boundary faces
                     div = np.zeros_like(phi)
                     np.add.at(div, i0, rest)
                     np.add.at(div, i1[inner], -rest[inner])
-                    self._compress_rest_div.setValue(div / self._volume)
+                    self._reinit_cells.source[:] = -div / self._volume
                     self._reinit.solve(var=self._stage, dt=self.dtau, solver=self._solver)
                 self.newton_iterations_max = max(self.newton_iterations_max, k + 1)
                 if np.max(np.abs(np.asarray(self._stage.value) - phi)) < 1e-12:

@@ -46,7 +46,7 @@ from ..core.registry import Param
 from ..core.submodel import Submodel, fraction_bounds_problem
 from ..errors import SceneError
 from ..geometry.mesh import face_cells
-from .face_flux import FaceFluxTerm
+from .face_flux import CellCoefficientTerm, FaceFluxTerm
 from .mixture import Mixture
 from .percolation import DiffusionModel, NoDiffusion, PercolationModel
 
@@ -206,9 +206,9 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.out_rate = fp.CellVariable(mesh=m, value=0.0)  # 1/s, implicit outflow
         self.in_source = fp.CellVariable(mesh=m, value=0.0)  # 1/s, explicit inflow of fines
         self.phase_change = fp.CellVariable(mesh=m, value=0.0)  # 1/s, omega_old d(phi)/dt
-        self.source = fp.CellVariable(mesh=m, value=0.0)  # 1/s, the three above summed
         self._with_diffusion = not isinstance(self.diffusion, NoDiffusion)
         self.flux_term = FaceFluxTerm(n_faces)
+        self.cell_term = CellCoefficientTerm(m.numberOfCells)
 
         self.equation = self.build_equation()
         self.solver = fp.LinearLUSolver(tolerance=1e-15)
@@ -227,15 +227,21 @@ class FinesTransport(Submodel, name="fines_transport"):
 
         ``convection = "face_flux"`` (what the submodel solves): the bulk
         advection and the percolation are one :class:`FaceFluxTerm` of the
-        upwind fluxes and the explicit sources one cell variable. ``"upwind_terms"``: the same fluxes as FiPy
+        upwind fluxes, and the transient term, the outflow and the explicit
+        sources one :class:`CellCoefficientTerm` (the old value weighted by
+        the old phi). ``"upwind_terms"``: FiPy's own terms, the fluxes as
         ``UpwindConvectionTerm`` of the face coefficient fields
-        ``bulk_coeff``, ``perc_coeff`` and ``perc_reverse`` (the same matrix,
-        assembled about 5 times slower; kept as the reference the tests
-        compare with).
+        ``bulk_coeff``, ``perc_coeff`` and ``perc_reverse``, with
+        ``TransientTerm``, ``ImplicitSourceTerm`` and the sources as cell
+        variables (the same matrix, assembled several times slower; kept as
+        the reference the tests compare with).
         """
         if convection == "face_flux":
-            transport = self.flux_term
-        elif convection == "upwind_terms":
+            equation = self.cell_term + self.flux_term
+            if self._with_diffusion:
+                return equation == fp.DiffusionTerm(coeff=self.diff_coeff)  # div(phi D grad omega)
+            return equation == 0.0
+        if convection == "upwind_terms":
             transport = fp.UpwindConvectionTerm(coeff=self.bulk_coeff) + fp.UpwindConvectionTerm(coeff=self.perc_coeff)
             if self._newton:
                 transport = transport + fp.UpwindConvectionTerm(coeff=self.perc_reverse)
@@ -246,12 +252,9 @@ class FinesTransport(Submodel, name="fines_transport"):
             + transport  # div(u phi omega) + div(phi omega w_s g_hat)
             + fp.ImplicitSourceTerm(coeff=self.out_rate)  # what leaves through the outlet
         )
-        if convection == "face_flux":
-            rhs = self.source  # one cell source instead of FiPy's sum of three variables
-        else:
-            rhs = self.in_source - self.phase_change
-            if self._newton:
-                rhs = rhs + self.newton_source
+        rhs = self.in_source - self.phase_change
+        if self._newton:
+            rhs = rhs + self.newton_source
         if self._with_diffusion:
             rhs = fp.DiffusionTerm(coeff=self.diff_coeff) + rhs  # div(phi D grad omega)
         return lhs == rhs
@@ -360,10 +363,13 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.phi_eff.setValue(phi_eff)
         if dt is not None:
             self.phase_change.setValue(np.asarray(self.omega.old.value) * (phi_eff - self._phi_eff_old) / dt)
-        source = np.asarray(self.in_source.value) - np.asarray(self.phase_change.value)
+        cells = self.cell_term
+        cells.transient[:] = phi_eff
+        cells.transient_old[:] = self._phi_eff_old
+        cells.implicit[:] = out_rate / self._volume
+        cells.source[:] = in_src / self._volume
         if self._newton:
-            source = source + np.asarray(self.newton_source.value)
-        self.source.setValue(source)
+            cells.source += np.asarray(self.newton_source.value)
         self._num_diff = float(
             np.max(
                 0.5

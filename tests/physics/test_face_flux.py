@@ -1,4 +1,4 @@
-"""FaceFluxTerm against FiPy's UpwindConvectionTerm (the same matrix, assembled directly).
+"""FaceFluxTerm and CellCoefficientTerm against FiPy's own terms (the same matrices, assembled directly).
 
 The fines transport solves its bulk advection and percolation as one
 :class:`~fipyseg.physics.face_flux.FaceFluxTerm` of upwind fluxes; the
@@ -16,7 +16,7 @@ import pytest
 
 from fipyseg.geometry.mesh import face_cells
 from fipyseg.physics import FinesTransport
-from fipyseg.physics.face_flux import FaceFluxTerm
+from fipyseg.physics.face_flux import CellCoefficientTerm, FaceFluxTerm
 
 from .conftest import make_run
 
@@ -57,6 +57,47 @@ def test_face_flux_term_is_the_upwind_convection_matrix():
     assert np.array_equal((-term).c1, -term.c1) and np.array_equal((2.0 * term).c2, 2.0 * term.c2)
     with pytest.raises(ValueError, match="faces"):
         (fp.TransientTerm() + FaceFluxTerm(3) == 0).solve(var=w, dt=0.1)
+
+
+def test_cell_coefficient_term_and_diffusion_are_fipys_terms():
+    """a v/dt + c v - s with a_old, and add_diffusion, against TransientTerm, ImplicitSourceTerm, DiffusionTerm."""
+    mesh = fp.Tri2D(nx=5, ny=4, dx=0.1, dy=0.2)
+    rng = np.random.default_rng(2)
+    fc = face_cells(mesh)
+    n = mesh.numberOfCells
+    a, a_old, c, s = 1.0 + rng.random(n), 1.0 + rng.random(n), rng.random(n), rng.normal(size=n)
+    d = rng.random(mesh.numberOfFaces) * fc.interior
+    dt = 0.03
+
+    def solve(eq):
+        w = fp.CellVariable(mesh=mesh, value=np.linspace(0.2, 0.8, n), hasOld=True)
+        w.updateOld()
+        eq(w).solve(var=w, dt=dt, solver=fp.LinearLUSolver(tolerance=1e-15))
+        return np.array(w.value)
+
+    def fipy_terms(w):
+        # FiPy's transient term weights old and new by one coefficient: the difference of
+        # a_old and a enters as a source on the old value
+        old = np.asarray(w.old.value)
+        src = fp.CellVariable(mesh=mesh, value=s - old * (a - a_old) / dt)
+        transient = fp.TransientTerm(coeff=fp.CellVariable(mesh=mesh, value=a))
+        sink = fp.ImplicitSourceTerm(coeff=fp.CellVariable(mesh=mesh, value=c))
+        return transient + sink == fp.DiffusionTerm(coeff=fp.FaceVariable(mesh=mesh, value=d)) + src
+
+    term = CellCoefficientTerm(n)
+    term.transient[:], term.transient_old[:], term.implicit[:], term.source[:] = a, a_old, c, s
+    faces = FaceFluxTerm(mesh.numberOfFaces)
+    faces.add_diffusion(d * fc.area / np.asarray(mesh._cellDistances))
+    reference = solve(fipy_terms)
+    assert np.ptp(reference - np.linspace(0.2, 0.8, n)) > 0.01  # the step changed v
+    np.testing.assert_allclose(solve(lambda w: term + faces == 0.0), reference, rtol=0, atol=1e-13)
+    # scaling and negation scale every coefficient; a transient term needs a step
+    assert np.array_equal((-term).source, -s) and np.array_equal((2.0 * term).transient, 2.0 * a)
+    w = fp.CellVariable(mesh=mesh, value=1.0)
+    with pytest.raises(TypeError, match="dt"):
+        (term == 0.0).solve(var=w)
+    with pytest.raises(ValueError, match="cells"):
+        (CellCoefficientTerm(3) == 0.0).solve(var=w, dt=0.1)
 
 
 class UpwindTermsTransport(FinesTransport, name="test_upwind_terms_fines"):
