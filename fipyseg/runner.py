@@ -39,6 +39,9 @@ from .verification import gray_thornton_profile
 from .verification.level_set_cases import PERIODIC_FLOW_KINDS, level_set_results
 
 CHECKPOINT = "checkpoint.npz"
+#: ``t_end = "auto"`` of a discharge, in steady discharge times (fill volume over the outlet rate):
+#: the coarse funnel-flow silo needs 2.1, the default one more than 3 (its outlet draws air late on)
+DISCHARGE_END_FACTOR = 5.0
 
 
 def staging_dir(out: Path) -> Path:
@@ -107,12 +110,13 @@ def segregation_time(scene: Scene, species: FinesTransport) -> float:
 
 
 def resolve_t_end(scene: Scene, species: FinesTransport | None) -> float:
-    """End time (s): given, or 'auto' (column: 1.5 H/q; hopper sector: 2 residence times; rotation/vortex: a period)."""
+    """End time (s): given, or 'auto' (column: 1.5 H/q; hopper sector: 2 residence times; rotation/vortex: a period;
+    discharge: ``DISCHARGE_END_FACTOR`` steady discharge times)."""
     t_end = scene.data["time"]["t_end"]
     if t_end != "auto":
         return float(t_end)
     if is_discharge(scene.data, scene.geometry):
-        return 3.0 * discharge_time_estimate(scene)
+        return DISCHARGE_END_FACTOR * discharge_time_estimate(scene)
     geo = scene.geometry
     flow = scene.data["flow"]
     if flow.get("model") == "prescribed_flow" and flow.get("kind") in PERIODIC_FLOW_KINDS:

@@ -270,7 +270,7 @@ def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
         "surface_drop_center_25_m": drops[0] if drops else None,
         "surface_drop_wall_25_m": drops[1] if drops else None,
         "discharge_time_s": sampler.time_at_fraction(stop),
-        "stop_reason": run.manager.stop_reason,
+        "stop_reason": run.manager.stop_reason or f"end time reached (time.t_end = {run.t_end:.4g} s)",
         "flow_updates": run.manager.stats.flow_updates,
         "unconverged_flow_updates": run.manager.stats.unconverged_flow_updates,
         "worst_flow_residual_ratio": run.manager.stats.worst_flow_residual_ratio,
