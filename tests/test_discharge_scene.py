@@ -123,7 +123,7 @@ def _max_deviation(out, samples: int) -> float:
 
 
 def test_funnel_flow_segregates_more_at_the_outlet_than_mass_flow(funnel, mass):
-    # MODEL.md §6, finding 3, over the first 30 % discharged (5 samples; the funnel run stops there).
+    # MODEL.md §6, finding 3, over the first 30 % discharged (5 samples).
     # measured: funnel 0.417, mass 0.307. Over its whole discharge the mass-flow silo deviates by
     # 0.572, in its last sample (the fines are spent)
     funnel_dev = _max_deviation(funnel[0], 5)
@@ -145,6 +145,22 @@ def test_outlet_segregation_grows_with_size_ratio_and_falls_with_omega0(funnel, 
     base = _max_deviation(funnel[0], 3)
     assert base > 1.2 * dev["short-funnel-r1.9-w0.20"]
     assert dev["short-funnel-r4.3-w0.05"] > 1.2 * base > 1.2 * 1.2 * dev["short-funnel-r4.3-w0.50"]
+
+
+def test_tall_silo_has_a_transient_a_pseudo_steady_stage_and_a_final_transient(tmp_path_factory):
+    # MODEL.md §6, finding 4 (paper: the pseudo-steady stage from about 18 % to about 78 %).
+    # measured (tall-funnel-r4-w0.20, 1449 cells, 2673 steps to 95 %, 219 s with the other core busy):
+    # 1.16 1.03 1.01 1.00 0.98 0.98 0.98 0.98 0.99 0.99 1.00 0.99 1.01 0.93 0.73 0.56 0.70; the stage
+    # within 15 % of omega0 runs from 5.6 % to 77.8 % discharged
+    out, s = _run(tmp_path_factory, "tall-funnel-r4-w0.20")
+    assert s["fraction_discharged"] >= 0.95
+    assert s["solids_conservation_error"] < 1e-10 and s["fines_conservation_error"] < 1e-10
+    y = [r["normalized_fines"] for r in _outlet(out)]
+    start, end = s["outlet"]["steady_stage_start"], s["outlet"]["steady_stage_end"]
+    assert y[0] > 1.1  # an initial excess of fines
+    assert start <= 0.2 and end >= 0.7  # a long pseudo-steady stage near omega0 ...
+    assert max(abs(v - 1.0) for v in y[int(round(start * 18)) : int(round(end * 18))]) < 0.15
+    assert min(y[int(round(end * 18)) :]) < 0.85  # ... and a final transient after it
 
 
 def test_discharge_resumes_to_the_same_result(tmp_path, monkeypatch):
@@ -206,3 +222,9 @@ def test_axisymmetric_discharge_takes_55_ml_samples(tmp_path_factory):
     fill = info.geometry.volume_below(info.fill_height)  # m^3 of the cylindrical silo
     assert rows[0]["mass_discharged"] == pytest.approx(55e-6 / fill, rel=0.01)  # phi-smearing of the fill
     assert s["solids_conservation_error"] < 1e-10 and s["fines_conservation_error"] < 1e-10
+
+
+def test_discharge_that_reaches_its_end_time_says_so(tmp_path_factory):
+    out, s = _run(tmp_path_factory, "short-mass-r4.3-w0.20", "time.t_end=0.02", "output.fields=false")
+    assert s["fraction_discharged"] < 0.05
+    assert s["stop_reason"] == "end time reached (time.t_end = 0.02 s)"
