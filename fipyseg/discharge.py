@@ -377,6 +377,25 @@ def steady_stage(
     return (float(rows[first - 1][1]) if first > 0 else 0.0, float(rows[stop - 1][1]))
 
 
+def wall_fines_ratio(omega: np.ndarray, phi: np.ndarray, volume: np.ndarray, wall: np.ndarray) -> float | None:
+    """How much richer in fines the granular material on the walls is than the granular region (-).
+
+    The phi-weighted mean fines fraction of the granular cells (phi > 1/2)
+    that touch a wall (``wall``: boolean over the cells) over that of all
+    granular cells; above 1 where the fines gather at the walls (MODEL.md §6,
+    findings 1-2). None when no granular cell touches a wall.
+    """
+    omega, phi, volume, wall = (np.asarray(a) for a in (omega, phi, volume, wall))
+    granular = phi > 0.5
+    at_wall = granular & wall.astype(bool)
+    if not at_wall.any():
+        return None
+    weight = np.clip(phi, 0.0, 1.0) * volume
+    mean_wall = float(np.sum((weight * omega)[at_wall]) / np.sum(weight[at_wall]))
+    mean_all = float(np.sum((weight * omega)[granular]) / np.sum(weight[granular]))
+    return mean_wall / mean_all if mean_all > 0.0 else None
+
+
 def summary_of_samples(rows: Sequence[tuple[int, float, float, float]]) -> dict[str, Any]:
     """Scalar measures of an outlet curve: max deviation from 1, where it lies, the pseudo-steady stage."""
     if not rows:

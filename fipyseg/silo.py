@@ -250,7 +250,7 @@ def discharge_time_estimate(scene: Any) -> float:
 
 def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
     """Write ``outlet.csv`` (and the per-step ``outlet_history.csv``), the figures; return summary entries."""
-    from .discharge import sample_midpoints, summary_of_samples
+    from .discharge import sample_midpoints, summary_of_samples, wall_fines_ratio
     from .physics import ConservativeLevelSet
 
     obs = run.observers
@@ -275,7 +275,16 @@ def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
         "unconverged_flow_updates": run.manager.stats.unconverged_flow_updates,
         "worst_flow_residual_ratio": run.manager.stats.worst_flow_residual_ratio,
         "outlet": summary_of_samples(rows),
+        "wall_fines_ratio_25": None,
     }
+    snap = snaps.taken.get("0.25")  # the map snapshot at 25 % discharged
+    if snap is not None and "omega" in snap:
+        mesh = run.manager.mesh
+        wall = np.zeros(mesh.mesh.numberOfCells, dtype=bool)
+        wall[np.asarray(mesh.mesh.faceCellIDs[0])[mesh.boundaries["wall"]]] = True
+        out["wall_fines_ratio_25"] = wall_fines_ratio(
+            np.asarray(snap["omega"]), np.asarray(snap["phi"]), np.asarray(mesh.mesh.cellVolumes), wall
+        )
     if figures and rows:
         from .output import plot_cell_field, plot_outlet_curve
 

@@ -13,6 +13,7 @@ from fipyseg.discharge import (
     stagnant_fraction,
     steady_stage,
     summary_of_samples,
+    wall_fines_ratio,
 )
 
 
@@ -156,3 +157,14 @@ def test_steady_stage_is_the_longest_run_within_the_band():
     summary = summary_of_samples(rows)
     assert summary["steady_stage_start"] == pytest.approx(0.2) and summary["steady_stage_end"] == pytest.approx(0.8)
     assert summary["steady_stage_band"] == 0.15
+
+
+def test_wall_fines_ratio_compares_the_wall_cells_with_the_granular_region():
+    omega = np.array([0.4, 0.4, 0.1, 0.1, 0.9])
+    phi = np.array([1.0, 1.0, 1.0, 1.0, 0.2])  # the last cell is air: left out
+    volume = np.array([1.0, 1.0, 1.0, 1.0, 1.0])
+    wall = np.array([True, True, False, False, True])
+    # walls 0.4 against the granular mean 0.25
+    assert wall_fines_ratio(omega, phi, volume, wall) == pytest.approx(1.6)
+    assert wall_fines_ratio(omega, phi, volume, np.zeros(5, bool)) is None
+    assert wall_fines_ratio(np.full(5, 0.2), phi, volume, wall) == pytest.approx(1.0)

@@ -58,6 +58,9 @@ def test_funnel_flow_forms_a_crater_empties_and_conserves(funnel):
     assert s["solids_conservation_error"] < 1e-10
     assert s["fines_conservation_error"] < 1e-10
     assert 0.0 <= s["omega_min"] and s["omega_max"] <= 1.0
+    # MODEL.md §6, finding 1: fines gather at the hopper walls below the shear zones (measured:
+    # the granular cells on the walls hold 1.24 times the mean fines fraction at 25 %)
+    assert s["wall_fines_ratio_25"] > 1.1
     # the crater's walls avalanche (the Coulomb bound of the rheology): the silo empties, no stall
     assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
     assert s["discharge_time_s"] is not None
@@ -92,6 +95,9 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     # fell 42.2 mm at the centre line and 37.6 mm at the wall; solids and fines conserved to 1e-15
     assert s["stagnant_fraction_25"] < 0.05
     assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
+    # MODEL.md §6, finding 2: fines gather along the inclined walls (measured: 1.53 times the
+    # mean fines fraction in the granular cells on the walls at 25 %)
+    assert s["wall_fines_ratio_25"] > 1.3
     assert s["solids_conservation_error"] < 5e-3  # the bound; measured at round-off
     assert s["fines_conservation_error"] < 1e-4
     # nearly flat: the centre line falls less than twice as far as the wall (funnel flow: 10 times)
