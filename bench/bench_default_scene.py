@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import shutil
 import statistics
 import sys
 import tempfile
@@ -63,8 +64,11 @@ def _timed_build(timings: dict[str, float]) -> Any:
     return wrapped
 
 
-def measure_once(resolution: str) -> dict[str, Any]:
-    """One whole discharge of the default scene; its summary numbers and the split of the wall time."""
+def measure_once(resolution: str, keep: Path | None = None) -> dict[str, Any]:
+    """One whole discharge of the default scene; its summary numbers and the split of the wall time.
+
+    ``keep``: a new folder to copy the run's results into (outlet.csv, figures, fields).
+    """
     import fipyseg.runner as runner
 
     timings: dict[str, float] = {}
@@ -76,6 +80,8 @@ def measure_once(resolution: str) -> dict[str, Any]:
             start = time.perf_counter()
             summary = run_scene(scene, Path(tmp) / "run")
             wall = time.perf_counter() - start
+            if keep is not None:
+                shutil.copytree(Path(tmp) / "run", keep)
     finally:
         runner.build_run = original
     return {
@@ -144,7 +150,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--resolution", default="default", choices=("coarse", "default", "fine"))
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "performance.md")
     p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--keep", type=Path, default=None, help="copy the results of the runs into KEEP/run_N")
     args = p.parse_args(argv)
+    if args.keep is not None and args.keep.exists():
+        p.error(f"--keep: {args.keep} exists; give a new folder")
     results: dict[str, Any] = {
         "date": _dt.date.today().isoformat(),
         "command": command_line(sys.argv[1:] if argv is None else list(argv), __file__),
@@ -153,7 +162,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "runs": [],
     }
     for i in range(args.repeat):
-        r = measure_once(args.resolution)
+        r = measure_once(args.resolution, None if args.keep is None else args.keep / f"run_{i + 1}")
         results["runs"].append(r)
         print(f"run {i + 1}: {r['cells']} cells, {r['steps']} steps, {r['wall_s']:.0f} s", flush=True)
     results["machine"]["load_average_end"] = _load_average()
