@@ -68,7 +68,7 @@ DISCHARGE_TIME: dict[str, Any] = {
 }
 
 
-#: Newton tolerance of the fines (max |change of omega| of the last sweep): the error left is of
+#: Newton tolerance of the fines (the largest change of omega in the last sweep): the error left is of
 #: the order of its square, so two sweeps a step (measured in bench/bench_discharge.py)
 SPECIES_TOLERANCE = 1e-4
 
