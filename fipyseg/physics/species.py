@@ -236,17 +236,17 @@ class FinesTransport(Submodel, name="fines_transport"):
         variables (the same matrix, assembled several times slower; kept as
         the reference the tests compare with).
         """
+        if convection not in ("face_flux", "upwind_terms"):
+            raise ValueError(f"convection must be 'face_flux' or 'upwind_terms', not {convection!r}")
+        self._fipy_coefficients = convection == "upwind_terms"
         if convection == "face_flux":
             equation = self.cell_term + self.flux_term
             if self._with_diffusion:
                 return equation == fp.DiffusionTerm(coeff=self.diff_coeff)  # div(phi D grad omega)
             return equation == 0.0
-        if convection == "upwind_terms":
-            transport = fp.UpwindConvectionTerm(coeff=self.bulk_coeff) + fp.UpwindConvectionTerm(coeff=self.perc_coeff)
-            if self._newton:
-                transport = transport + fp.UpwindConvectionTerm(coeff=self.perc_reverse)
-        else:
-            raise ValueError(f"convection must be 'face_flux' or 'upwind_terms', not {convection!r}")
+        transport = fp.UpwindConvectionTerm(coeff=self.bulk_coeff) + fp.UpwindConvectionTerm(coeff=self.perc_coeff)
+        if self._newton:
+            transport = transport + fp.UpwindConvectionTerm(coeff=self.perc_reverse)
         lhs = (
             fp.TransientTerm(coeff=self.phi_eff)
             + transport  # div(u phi omega) + div(phi omega w_s g_hat)
@@ -286,7 +286,13 @@ class FinesTransport(Submodel, name="fines_transport"):
         return np.maximum(np.asarray(self.phi.value, dtype=float), self.p["phi_floor"])
 
     def _update_coefficients(self, dt: float | None) -> None:
-        """Evaluate every coefficient at the current iterate of omega (Picard)."""
+        """Evaluate every coefficient at the current iterate of omega (Picard).
+
+        The weights go into the two direct terms; the FiPy coefficient variables
+        (``bulk_coeff``, ``perc_coeff``, ``perc_reverse``, ``newton_source``,
+        ``phi_eff``, ``phase_change``) are filled only for the reference
+        formulation (``build_equation("upwind_terms")``), which reads them.
+        """
         w = np.asarray(self.omega.value)
         phi = np.asarray(self.phi.value, dtype=float)  # raw: fluxes vanish exactly in air
         i0, i1, inner = self._id0, self._id1, self._interior
@@ -299,7 +305,10 @@ class FinesTransport(Submodel, name="fines_transport"):
         else:
             phi_flux = np.where(flux >= 0.0, phi[i0], phi[i1]) * flux
         bulk = np.where(inner, phi_flux, 0.0)  # m^3/s (m^2/s planar), from cell 0 to cell 1
-        self.bulk_coeff.setValue(bulk / np.where(self._area > 0, self._area, 1.0) * self._normals)
+        self._bulk_speed = np.abs(bulk) / np.where(self._area > 0, self._area, 1.0)  # m/s, normal to the faces
+        reference = self._fipy_coefficients  # FiPy's terms read the coefficient variables below
+        if reference:
+            self.bulk_coeff.setValue(bulk / np.where(self._area > 0, self._area, 1.0) * self._normals)
         terms = self.flux_term
         terms.clear()
         terms.add_upwind(bulk)
@@ -328,16 +337,20 @@ class FinesTransport(Submodel, name="fines_transport"):
             forward = np.maximum(qa * (1.0 - b) + 0.5 * dqa * a * (1.0 - b), 0.0)
             reverse = np.minimum(-qa * a + 0.5 * dqa * a * (1.0 - b), 0.0)
             remainder = f_k - forward * a - reverse * b
-            self.perc_reverse.setValue(sigma * phi_f * reverse * G_HAT[:, None])
+            if reference:
+                self.perc_reverse.setValue(sigma * phi_f * reverse * G_HAT[:, None])
             terms.add_upwind(sigma * phi_f * reverse * self._gn * self._area)
             x = sigma * self._gn * phi_f * self._area * remainder  # oriented from cell 0 to cell 1
             src = np.zeros_like(w)
             np.add.at(src, i0[inner], -x[inner])
             np.add.at(src, i1[inner], x[inner])
-            self.newton_source.setValue(src / self._volume)
+            newton_source = src / self._volume
+            if reference:
+                self.newton_source.setValue(newton_source)
         else:
             forward = qa * (1.0 - b)
-        self.perc_coeff.setValue(sigma * phi_f * forward * G_HAT[:, None])
+        if reference:
+            self.perc_coeff.setValue(sigma * phi_f * forward * G_HAT[:, None])
         terms.add_upwind(sigma * phi_f * forward * self._gn * self._area)
         speed = qa * (1.0 - b) * phi_f * np.abs(self._gn)  # normal percolation speed
 
@@ -360,16 +373,17 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.in_source.setValue(in_src / self._volume)
 
         phi_eff = self._phi_eff_now()
-        self.phi_eff.setValue(phi_eff)
-        if dt is not None:
-            self.phase_change.setValue(np.asarray(self.omega.old.value) * (phi_eff - self._phi_eff_old) / dt)
+        if reference:
+            self.phi_eff.setValue(phi_eff)
+            if dt is not None:
+                self.phase_change.setValue(np.asarray(self.omega.old.value) * (phi_eff - self._phi_eff_old) / dt)
         cells = self.cell_term
         cells.transient[:] = phi_eff
         cells.transient_old[:] = self._phi_eff_old
         cells.implicit[:] = out_rate / self._volume
         cells.source[:] = in_src / self._volume
         if self._newton:
-            cells.source += np.asarray(self.newton_source.value)
+            cells.source += newton_source
         self._num_diff = float(
             np.max(
                 0.5
@@ -450,7 +464,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         granular = np.minimum(phi[i0], phi[i1]) >= 0.5
         if not granular.any():
             return 0.0
-        un = np.abs(self.bulk_coeff.value[:, inner] * self._normals[:, inner]).sum(axis=0)
+        un = self._bulk_speed[inner]
         weight = self.p["percolation_cfl_weight"]
         return float(np.max(((weight * chord * gn + un) / self._distance[inner])[granular]))
 
