@@ -51,7 +51,7 @@ def _outlet(out):
 
 def test_funnel_flow_forms_a_crater_empties_and_conserves(funnel):
     out, s = funnel
-    # measured (992 cells, 2168 steps to 95 %, t = 8.84 s): stagnant share 0.419; at 25 % the surface
+    # measured (992 cells, 2168 steps to 95 %, t = 8.86 s): stagnant share 0.419; at 25 % the surface
     # fell 34.2 mm at the centre line, 2.6 mm at the wall
     assert s["stagnant_fraction_25"] > 0.25
     assert s["surface_drop_center_25_m"] > 3.0 * max(s["surface_drop_wall_25_m"], 1e-3)
@@ -115,8 +115,8 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
 def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
     # MODEL.md §6, finding 3 (the part reproduced): once the material first above the outlet has
     # left, the outlet runs short of fines while fines gather in the stagnant zones, and they come
-    # out at the end. measured: 1.42 1.21 1.12 0.98 0.76 0.74 0.66 0.61 0.56 0.56 0.59 0.67 0.86
-    # 0.96 1.12 1.25 1.69 (normalised fines; the first samples are fines-rich, not coarse)
+    # out at the end. measured: 1.42 1.21 1.12 0.98 0.76 0.74 0.66 0.61 0.56 0.56 0.60 0.71 0.82
+    # 0.92 1.14 1.28 1.69 (normalised fines; the first samples are fines-rich, not coarse)
     y = [r["normalized_fines"] for r in _outlet(funnel[0])]
     middle = min(y[5:13])  # 28-72 % discharged
     assert middle < 0.8
