@@ -91,8 +91,8 @@ def test_outlet_composition_does_not_depend_on_the_numerical_air_viscosity(funne
 
 def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     out, s = mass
-    # measured (1489 cells, 1025 steps to 95 %, t = 1.95 s): stagnant share 0.000; at 25 % the surface
-    # fell 42.2 mm at the centre line and 37.6 mm at the wall; solids and fines conserved to 1e-15
+    # measured (1489 cells, 1022 steps to 95 %, t = 1.95 s): stagnant share 0.000; at 25 % the surface
+    # fell 42.1 mm at the centre line and 37.6 mm at the wall; solids and fines conserved to 1e-15
     assert s["stagnant_fraction_25"] < 0.05
     assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
     # MODEL.md §6, finding 2: fines gather along the inclined walls (measured: 1.53 times the
@@ -155,8 +155,8 @@ def test_outlet_segregation_grows_with_size_ratio_and_falls_with_omega0(funnel, 
 
 def test_tall_silo_has_a_transient_a_pseudo_steady_stage_and_a_final_transient(tmp_path_factory):
     # MODEL.md §6, finding 4 (paper: the pseudo-steady stage from about 18 % to about 78 %).
-    # measured (tall-funnel-r4-w0.20, 1449 cells, 2673 steps to 95 %, 219 s with the other core busy):
-    # 1.16 1.03 1.01 1.00 0.98 0.98 0.98 0.98 0.99 0.99 1.00 0.99 1.01 0.93 0.73 0.56 0.70; the stage
+    # measured (tall-funnel-r4-w0.20, 1449 cells, 2671 steps to 95 %, 212 s with the other core busy):
+    # 1.16 1.03 1.01 1.00 0.98 0.98 0.98 0.98 0.99 0.99 1.00 0.99 1.01 0.93 0.73 0.56 0.71; the stage
     # within 15 % of omega0 runs from 5.6 % to 77.8 % discharged
     out, s = _run(tmp_path_factory, "tall-funnel-r4-w0.20")
     assert s["fraction_discharged"] >= 0.95
