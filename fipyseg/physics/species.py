@@ -194,6 +194,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         self._exterior = ~self._interior
         self._gn = self._normals.T @ G_HAT  # g_hat . n, n pointing from cell 0 to cell 1
         self._distance = np.asarray(m._cellDistances)
+        self._area_safe = np.where(self._area > 0, self._area, 1.0)  # m^2 (m planar), no zero divisor
 
         n_faces = m.numberOfFaces
         self.phi_eff = fp.CellVariable(mesh=m, value=1.0)
@@ -305,10 +306,10 @@ class FinesTransport(Submodel, name="fines_transport"):
         else:
             phi_flux = np.where(flux >= 0.0, phi[i0], phi[i1]) * flux
         bulk = np.where(inner, phi_flux, 0.0)  # m^3/s (m^2/s planar), from cell 0 to cell 1
-        self._bulk_speed = np.abs(bulk) / np.where(self._area > 0, self._area, 1.0)  # m/s, normal to the faces
+        self._bulk_speed = np.abs(bulk) / self._area_safe  # m/s, normal to the faces
         reference = self._fipy_coefficients  # FiPy's terms read the coefficient variables below
         if reference:
-            self.bulk_coeff.setValue(bulk / np.where(self._area > 0, self._area, 1.0) * self._normals)
+            self.bulk_coeff.setValue(bulk / self._area_safe * self._normals)
         terms = self.flux_term
         terms.clear()
         terms.add_upwind(bulk)
@@ -384,14 +385,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         cells.source[:] = in_src / self._volume
         if self._newton:
             cells.source += newton_source
-        self._num_diff = float(
-            np.max(
-                0.5
-                * (np.abs(flux / np.where(self._area > 0, self._area, 1.0)) + np.abs(speed))
-                * self._distance
-                * inner
-            )
-        )
+        self._num_diff = float(np.max(0.5 * (np.abs(flux / self._area_safe) + np.abs(speed)) * self._distance * inner))
 
     def _rate_slope(self, omega: np.ndarray, shear: np.ndarray, h: float = 1e-7) -> np.ndarray:
         """dq/domega (m/s) by central differences; zero where q does not depend on omega."""
