@@ -149,6 +149,10 @@ _ORTHOGONAL_TOL = 1e-9
 #: (an iteration costs a triangular solve, about 1/25 of a factorisation at 10k cells).
 _REFACTOR_ITERATIONS = 8
 
+#: after a reused factorisation fails, the next sweeps factorise directly; each further failure in a
+#: row doubles how many (up to this many): a failed attempt costs about a factorisation and a half
+_REUSE_BACKOFF_MAX = 32
+
 
 @dataclass(frozen=True)
 class VelocityBC:
@@ -502,6 +506,8 @@ class NavierStokes(Submodel, name="navier_stokes"):
         self.last_assembly_time = 0.0
         self.factorisations = 0
         self._lu: Any = None
+        self._reuse_skip = 0  # sweeps left that factorise without trying the last factors
+        self._reuse_backoff = 1  # sweeps skipped after the next failed reuse
         self._pattern: tuple | None = None
         self._last_x: np.ndarray | None = None
 
@@ -1350,6 +1356,8 @@ class NavierStokes(Submodel, name="navier_stokes"):
         pivoting. A reused factorisation is accepted when GMRES brings the
         max-norm residual below ``linear_tolerance`` times the right-hand side
         within 30 iterations; after more than 8 the next sweep factorises afresh.
+        After a failed reuse the next sweep factorises without trying; after k
+        failures in a row, the next 2^(k-1) sweeps (at most 32).
         """
         import time
 
@@ -1386,7 +1394,15 @@ class NavierStokes(Submodel, name="navier_stokes"):
         self.last_linear_iterations = 0
         self.last_lu_time = 0.0
         if self.p["lu_reuse"] and self._lu is not None and self._lu.shape == a.shape:
-            x = self._reuse_solve(a, b_vec)
+            if self._reuse_skip > 0:
+                self._reuse_skip -= 1
+            else:
+                x = self._reuse_solve(a, b_vec)
+                if x is None:
+                    self._reuse_skip = self._reuse_backoff
+                    self._reuse_backoff = min(2 * self._reuse_backoff, _REUSE_BACKOFF_MAX)
+                else:
+                    self._reuse_backoff = 1
         if x is None:
             start = time.perf_counter()
             if ordering in ("nested_dissection", "MMD_AT_PLUS_A"):
