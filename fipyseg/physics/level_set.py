@@ -88,6 +88,7 @@ from ..core.submodel import Submodel, fraction_bounds_problem
 from ..geometry.mesh import face_cells
 from .domain import DENSITY_PARAMS, BlendedDensity, check_density_pair
 from .face_flux import CellCoefficientTerm, FaceFluxTerm
+from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
 
 #: initial interfaces a scene can name (``domain.initial_shape``)
 INITIAL_SHAPES = ("flat", "disk", "slotted_disk")
@@ -177,6 +178,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         "epsilon_factor": Param(0.5, float, 0.0, 10.0, open_low=True, doc="eps = factor * local cell size"),
         "reinit_steps": Param(2, int, 0, 1000, doc="pseudo-time steps per re-initialisation"),
         "reinit_every": Param(10, int, 1, 100000, doc="re-initialise every this many physical steps"),
+        "linear_solver": LINEAR_SOLVER_PARAM,
         "reinit_dtau_factor": Param(
             0.5, float, 0.0, 100.0, open_low=True, doc="pseudo-time step = factor * smallest cell size (m)"
         ),
@@ -277,7 +279,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self._reinit_cells.transient_old[:] = 1.0
         self._reinit = self._reinit_cells + self._compress_term == 0.0
         self.dtau = self.p["reinit_dtau_factor"] * float(self.h.min())
-        self._solver = fp.LinearLUSolver(tolerance=1e-15)
+        self._solver = make_transport_solver(self.p["linear_solver"])
 
         self.initial_volume = self.volume()
         self.outflow = 0.0  # sum of phi V that left through the boundary

@@ -47,6 +47,7 @@ from ..core.submodel import Submodel, fraction_bounds_problem
 from ..errors import SceneError
 from ..geometry.mesh import face_cells
 from .face_flux import CellCoefficientTerm, FaceFluxTerm
+from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
 from .mixture import Mixture
 from .percolation import DiffusionModel, NoDiffusion, PercolationModel
 
@@ -117,6 +118,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         ),
         "feed_omega": Param(None, float, 0.0, 1.0, doc="omega of material entering the domain (default omega0)"),
         "linearization": Param("newton", str, choices=("newton", "picard"), doc="sweep linearisation of the flux"),
+        "linear_solver": LINEAR_SOLVER_PARAM,
         "percolation_cfl_weight": Param(
             1.0,
             float,
@@ -212,7 +214,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.cell_term = CellCoefficientTerm(m.numberOfCells)
 
         self.equation = self.build_equation()
-        self.solver = fp.LinearLUSolver(tolerance=1e-15)
+        self.solver = make_transport_solver(self.p["linear_solver"])
 
         self._phi_eff_old = self._phi_eff_now()
         self.initial_profile_scale = self._scale_bands_to_omega0() if self._banded else 1.0
