@@ -59,6 +59,8 @@ def _timed_build(timings: dict[str, float]) -> Any:
                     timings[_name] = timings.get(_name, 0.0) + time.perf_counter() - start
 
             sm.sweep = timed
+        solver = getattr(run.manager.submodel("fines_transport"), "solver", None)
+        timings["_species_solver"] = f"{type(solver).__module__}.{type(solver).__name__}"
         return run
 
     return wrapped
@@ -84,7 +86,9 @@ def measure_once(resolution: str, keep: Path | None = None) -> dict[str, Any]:
                 shutil.copytree(Path(tmp) / "run", keep)
     finally:
         runner.build_run = original
+    species_solver = timings.pop("_species_solver", "?")
     return {
+        "species_solver": species_solver,
         "wall_s": wall,
         "cells": summary["cells"],
         "steps": summary["steps"],
@@ -166,6 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         results["runs"].append(r)
         print(f"run {i + 1}: {r['cells']} cells, {r['steps']} steps, {r['wall_s']:.0f} s", flush=True)
     results["machine"]["load_average_end"] = _load_average()
+    results["machine"]["species_solver"] = results["runs"][0]["species_solver"]
     section = render(results)
     print(section)
     publish(args.out, SECTION_HEADING, section, args.json, results)

@@ -172,6 +172,7 @@ def build_run(
         coupling=tc["coupling"],
         flow_every=tc["flow_every"],
         flow_sweeps=tc["flow_sweeps"],
+        flow_interval=tc["flow_interval"],
     )
     observers: dict[str, Observer] = {}
     if species is not None:

@@ -80,6 +80,15 @@ SCHEMA: dict[str, dict[str, Param]] = {
         ),
         "flow_every": Param(1, int, 1, 100000, doc="staged: sweep the flow every this many steps"),
         "flow_sweeps": Param(None, int, 1, 1000, doc="staged: at most this many sweeps per flow update"),
+        "flow_interval": Param(
+            None,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="s",
+            doc="staged: sweep the flow once this much simulated time has passed (instead of flow_every)",
+        ),
     },
     "output": {
         "times": Param(24, int, 1, 100000, doc="number of evenly spaced output times"),

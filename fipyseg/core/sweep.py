@@ -98,6 +98,11 @@ class TimeControl:
         many steps and keep it frozen in between (a quasi-steady flow that
         changes slowly compared with the transport; 1: every step). When it
         is swept, its step is the time since its last sweep.
+    flow_interval
+        Staged coupling only, optional (s): instead of every ``flow_every``
+        steps, sweep the flow at the first step and then at every step that
+        brings the time since its last sweep to at least ``flow_interval``
+        (a schedule in simulated time, the same whatever sets the step).
     flow_sweeps
         Staged coupling only, optional: at most this many sweeps of the first
         stage per update, and an update that has not converged by then is
@@ -118,6 +123,7 @@ class TimeControl:
     coupling: str = "monolithic"
     flow_every: int = 1
     flow_sweeps: int | None = None
+    flow_interval: float | None = None
 
     def __post_init__(self) -> None:
         if self.coupling not in ("monolithic", "staged"):
@@ -185,7 +191,7 @@ class SweepManager:
         self._run_start: float | None = None
         #: why the run stopped before its end time (set by :meth:`request_stop`), else None
         self.stop_reason: str | None = None
-        #: simulated time (s) since the flow stage was last swept (``flow_every`` > 1)
+        #: simulated time (s) since the flow stage was last swept (``flow_every`` > 1 or ``flow_interval``)
         self.since_flow = 0.0
         self._flow_swept = True
 
@@ -263,7 +269,11 @@ class SweepManager:
         self.last_residuals = {}
         most = 0
         groups = self.stages()
-        frozen = len(groups) > 1 and self.step % max(1, self.time.flow_every) != 0
+        if self.time.flow_interval is not None:
+            due = self.step == 0 or self.since_flow + dt >= self.time.flow_interval * (1.0 - 1e-9)
+        else:
+            due = self.step % max(1, self.time.flow_every) == 0
+        frozen = len(groups) > 1 and not due
         self._flow_swept = not frozen
         for k, group in enumerate(groups):
             if k == 0 and frozen:

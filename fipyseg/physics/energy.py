@@ -84,6 +84,7 @@ from ..core.registry import Param
 from ..core.submodel import Submodel
 from ..errors import SceneError
 from ..geometry.mesh import face_cells
+from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
 from .mixture import Mixture
 from .rheology import Rheology
 
@@ -156,6 +157,7 @@ class GranularEnergy(Submodel, name="granular_energy"):
         ),
         "steady": Param(False, bool, doc="quasi-steady theta: no transient term whatever dt"),
         "tolerance": Param(1e-8, float, 0.0, 1.0, open_low=True, doc="sweep tolerance on max |dtheta| / theta"),
+        "linear_solver": LINEAR_SOLVER_PARAM,
     }
 
     def __init__(
@@ -225,7 +227,7 @@ class GranularEnergy(Submodel, name="granular_energy"):
 
         self.equation_transient = self.build_equation(transient=True)
         self.equation_steady = self.build_equation(transient=False)
-        self.solver = fp.LinearLUSolver(tolerance=1e-15)
+        self.solver = make_transport_solver(self.p["linear_solver"])
         self._update_mask()
         self.theta.setValue(np.where(self._granular, self.theta.value, p["theta_air"]))
 

@@ -494,6 +494,13 @@ class NavierStokes(Submodel, name="navier_stokes"):
             1e-6, float, 0.0, None, open_low=True, unit="m/s", doc="floor of the velocity scale of the residual"
         ),
         "tolerance": Param(1e-8, float, 0.0, 1.0, open_low=True, doc="sweep tolerance on max|du| / max|u|"),
+        "cfl_weight": Param(
+            1.0,
+            float,
+            0.0,
+            1.0,
+            doc="weight of the flow's speed / size in the step's CFL rate (0: the implicit flow does not limit it)",
+        ),
     }
 
     def __init__(self, *, bcs: Sequence[BoundaryCondition] = (), **params: Any) -> None:
@@ -1550,10 +1557,13 @@ class NavierStokes(Submodel, name="navier_stokes"):
         self.load_state(self._old)
 
     def max_speed_per_size(self) -> float:
+        """``cfl_weight`` times max over faces of |u.n| / (centre distance; twice it on the boundary) (1/s)."""
+        if self.p["cfl_weight"] == 0.0:
+            return 0.0
         un = np.divide(np.abs(self.flux), self.area, out=np.zeros_like(self.flux), where=self.area > 0)
         size = np.zeros(self.n_faces)
         size[self.fi], size[self.fb] = self.dist_int, 2.0 * self.dist_bnd
-        return float(np.max(un / size))
+        return self.p["cfl_weight"] * float(np.max(un / size))
 
     # -- diagnostics and persistence ----------------------------------------------------
     def divergence(self) -> np.ndarray:

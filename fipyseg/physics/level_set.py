@@ -25,8 +25,13 @@ included):
   the same face fluxes F (``fipy_terms = True`` solves the FiPy equation
   instead; both agree to round-off). Boundary faces carry outflow of the cell value
   and inflow of ``inflow_phi``; both are counted in a ledger. Each stage is
-  bounded for Courant number ``dt * max_speed_per_size() <= 1``, so phi stays
-  in [0, 1] (Heun's average is a convex combination).
+  bounded for Courant number ``dt * (outflow of a cell / its volume) <= 1``, so phi stays
+  in [0, 1] (Heun's average is a convex combination). With
+  ``advection_substeps = n > 1`` a step is advected in as many equal
+  sub-steps as keep each at ``substep_courant``, all with the step's
+  velocity; ``max_speed_per_size`` is then the Courant rate over n, so that
+  a step at a CFL number up to ``substep_courant`` takes at most n of them
+  and the level set no longer sets the step on its own.
 - re-initialisation: every ``reinit_every`` physical steps,
   ``reinit_steps`` implicit pseudo-time steps of length
   ``reinit_dtau_factor * h_min`` (pseudo-time in m: the compressive
@@ -76,6 +81,7 @@ these fluxes: exactly the granular material the level set moves.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -192,6 +198,12 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         "inflow_phi": Param(0.0, float, 0.0, 1.0, doc="phi of what enters through the boundary"),
         "bounds_tolerance": Param(1e-6, float, 0.0, 1.0, doc="allowed excursion of phi outside [0, 1]"),
         "high_order": Param(True, bool, doc="FCT correction on (False: plain upwind)"),
+        "advection_substeps": Param(
+            1, int, 1, 64, doc="most explicit sub-steps of the advection in one step (1: none; see max_speed_per_size)"
+        ),
+        "substep_courant": Param(
+            0.9, float, 0.0, 1.0, open_low=True, doc="Courant number of one advection sub-step (advection_substeps > 1)"
+        ),
         **DENSITY_PARAMS,
     }
 
@@ -289,6 +301,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self.steps = 0
         self.limiter_mean = 1.0
         self.newton_iterations_max = 0  # most Newton iterations a re-initialisation pseudo-step took
+        self.last_substeps = 1  # advection sub-steps of the last sweep
         self.phi_min_run = float(self.phi_initial.min())  # extremes over every accepted step
         self.phi_max_run = float(self.phi_initial.max())
 
@@ -394,8 +407,12 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self.limiter_mean = float(c[active].mean()) if active.any() else 1.0
         return out
 
-    def advect(self, start: np.ndarray, dt: float) -> np.ndarray:
-        """Heun (SSP-RK2) step of the advection from ``start`` over ``dt`` (s)."""
+    def advect(self, start: np.ndarray, dt: float, weight: float = 1.0) -> np.ndarray:
+        """Heun (SSP-RK2) step of the advection from ``start`` over ``dt`` (s).
+
+        Its face fluxes enter the step's ``phase_flux`` times ``weight`` (a
+        sub-step of ``dt = step / n`` has the weight ``1 / n``).
+        """
         flux = self.face_flux()
         one, out1, in1 = self._fct_stage(start, flux, dt)
         first = self._stage_flux
@@ -403,8 +420,14 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self._step_out += 0.5 * (out1 + out2)
         self._step_in += 0.5 * (in1 + in2)
         # Heun's average of the stages: phi_new = start - dt div(0.5 (G1 + G2)) / V
-        self._step_flux += 0.5 * (first + self._stage_flux)
+        self._step_flux += 0.5 * weight * (first + self._stage_flux)
         return 0.5 * (start + two)
+
+    def substeps(self, dt: float) -> int:
+        """Number of advection sub-steps of a step ``dt`` (s): 1, or enough for ``substep_courant`` each."""
+        if self.p["advection_substeps"] <= 1:
+            return 1
+        return max(1, math.ceil(dt * self._courant_rate() / self.p["substep_courant"] * (1.0 - 1e-12)))
 
     def reinitialise(self, start: np.ndarray, steps: int, dt: float | None = None) -> np.ndarray:
         """``steps`` implicit pseudo-time steps of the re-initialisation from ``start``.
@@ -480,7 +503,11 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self._step_out = 0.0
         self._step_in = 0.0
         self._step_flux = np.zeros(self._area.size)
-        new = self.advect(np.asarray(self.phi.old.value, dtype=float), dt)
+        new = np.asarray(self.phi.old.value, dtype=float)
+        n = self.substeps(dt)
+        for _ in range(n):
+            new = self.advect(new, dt / n, 1.0 / n)
+        self.last_substeps = n
         if (self.steps + 1) % self.p["reinit_every"] == 0:
             new = self.reinitialise(new, self.p["reinit_steps"], dt)
         self.phi.setValue(new)
@@ -510,6 +537,14 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self._sync_density()
 
     def max_speed_per_size(self) -> float:
+        """The advection's Courant rate (:meth:`_courant_rate`, 1/s) over ``advection_substeps``.
+
+        With sub-steps, a step of ``cfl / max_speed_per_size()`` (``cfl`` at most
+        ``substep_courant``) takes at most ``advection_substeps`` of them.
+        """
+        return self._courant_rate() / self.p["advection_substeps"]
+
+    def _courant_rate(self) -> float:
         """max over cells of (sum of outgoing face fluxes) / volume (1/s): dt times this <= 1 keeps phi bounded."""
         flux = self.face_flux()
         out = np.zeros_like(self._volume)

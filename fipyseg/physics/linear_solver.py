@@ -89,8 +89,18 @@ class JacobiBicgstabSolver(LinearLUSolver):
         return super()._solve_(L, x, b)
 
 
-def make_transport_solver(name: str) -> LinearLUSolver:
-    """The FiPy solver named by a ``linear_solver`` parameter (``"bicgstab"`` or ``"lu"``)."""
+def make_transport_solver(name: str) -> Any:
+    """The FiPy solver named by a ``linear_solver`` parameter (``"bicgstab"`` or ``"lu"``).
+
+    :class:`JacobiBicgstabSolver` works on SciPy matrices: under another FiPy
+    solver suite (``FIPY_SOLVERS=petsc``, possibly in parallel) both names give
+    that suite's ``LinearLUSolver``.
+    """
+    import fipy as fp
+    from fipy.solvers import solver_suite
+
+    if solver_suite != "scipy":
+        return fp.LinearLUSolver(tolerance=1e-15)
     if name == "lu":
         return LinearLUSolver(tolerance=1e-15)
     return JacobiBicgstabSolver()

@@ -29,6 +29,11 @@ Discretisation (finite volumes, implicit Euler, Newton or Picard sweeps):
   fines that leave are counted exactly;
 - optional physical diffusion (two-point flux, no non-orthogonal correction).
 
+"Exactly conservative" is up to the linear solve: ``linear_solver =
+"bicgstab"`` (default) iterates Jacobi-preconditioned BiCGSTAB to round-off
+and falls back to FiPy's LU (:mod:`fipyseg.physics.linear_solver`);
+``"lu"`` is FiPy's LU.
+
 The upwind scheme adds a numerical diffusion of order |v| h / 2; it is
 reported in :meth:`FinesTransport.diagnostics` apart from the physical one.
 """

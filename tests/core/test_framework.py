@@ -168,6 +168,13 @@ def test_frozen_flow_is_swept_only_every_n_steps():
     assert run.step == 6
     per_step = transport.sweeps / 6
     assert flow.sweeps == pytest.approx(2 * per_step)  # steps 0 and 3 only
+    # the same schedule in simulated time: the first step, then once 0.25 s have passed
+    flow = _Counting("flow", 0, provides=("face_velocity",))
+    transport = _Counting("transport", 1, requires=("face_velocity",))
+    run = _manager([flow, transport], dt=0.1, adaptive=False, coupling="staged", flow_every=1, flow_interval=0.25)
+    run.run(0.6)
+    assert flow.sweeps == pytest.approx(2 * transport.sweeps / 6)  # steps 0 (t = 0) and 3 (after 0.3 s)
+    assert run.since_flow == pytest.approx(0.2)
     with pytest.raises(SceneError, match="time.coupling"):
         TimeControl(dt=0.1, coupling="sideways")
 

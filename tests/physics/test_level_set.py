@@ -344,3 +344,28 @@ def test_direct_advection_and_face_flux_reinitialisation_are_the_fipy_equations(
     assert np.ptp(runs[True][0]) > 0.9  # an interface was moved
     np.testing.assert_allclose(runs[False][0], runs[True][0], rtol=0, atol=1e-13)
     np.testing.assert_allclose(runs[False][1], runs[True][1], rtol=0, atol=1e-13)
+
+
+def test_substepped_advection_is_that_many_short_steps(tmp_path):
+    """A step in n sub-steps gives the phi and the phase fluxes of n steps of a nth of it (re-initialisation off)."""
+    params = {"initial_shape": "slotted_disk", "reinit_every": 100000}
+    sub = _small_case(tmp_path / "sub", 0.04, "rotation", advection_substeps=8, substep_courant=0.9, **params)
+    ref = _small_case(tmp_path / "ref", 0.04, "rotation", **params)
+    rate = ref.max_speed_per_size()
+    assert sub.max_speed_per_size() == pytest.approx(rate / 8, rel=1e-14)
+    dt = 3.5 / rate  # Courant number 3.5: 4 sub-steps of 0.875
+    sub.begin_step(0.0, dt)
+    sub.sweep(dt)
+    assert sub.last_substeps == 4
+    flux = np.zeros_like(np.asarray(ref.phase_flux.value))
+    for _ in range(4):
+        ref.begin_step(0.0, dt / 4)
+        ref.sweep(dt / 4)
+        flux += np.asarray(ref.phase_flux.value) / 4
+        ref.advance(dt / 4)
+    phi = np.asarray(sub.phi.value)
+    assert np.abs(phi - np.asarray(ref.phi.value)).max() < 1e-14
+    assert np.abs(np.asarray(sub.phase_flux.value) - flux).max() < 1e-14 * np.abs(flux).max()
+    assert phi.min() > -1e-12 and phi.max() < 1.0 + 1e-12
+    sub.advance(dt)
+    assert sub.conservation_error() < 1e-13
