@@ -1557,7 +1557,7 @@ class NavierStokes(Submodel, name="navier_stokes"):
         self.load_state(self._old)
 
     def max_speed_per_size(self) -> float:
-        """``cfl_weight`` times max over faces of |u.n| / (centre distance; twice it on the boundary) (1/s)."""
+        """``cfl_weight`` times max over faces of ``|u . n|`` / (centre distance; twice it on the boundary) (1/s)."""
         if self.p["cfl_weight"] == 0.0:
             return 0.0
         un = np.divide(np.abs(self.flux), self.area, out=np.zeros_like(self.flux), where=self.area > 0)
