@@ -43,8 +43,11 @@ SCENE = "short-funnel-r4.3-w0.20"
 TARGET_S = 600.0
 
 
-def _timed_build(timings: dict[str, float]) -> Any:
-    """``build_run`` with every submodel's ``sweep`` timed into ``timings`` (s, by submodel name)."""
+def _timed_build(timings: dict[str, float], info: dict[str, str]) -> Any:
+    """``build_run`` with every submodel's ``sweep`` timed into ``timings`` (s, by submodel name).
+
+    ``info["species_solver"]``: the class of the fines' linear solver.
+    """
 
     def wrapped(*args: Any, **kwargs: Any) -> Any:
         run = build_run(*args, **kwargs)
@@ -59,8 +62,8 @@ def _timed_build(timings: dict[str, float]) -> Any:
                     timings[_name] = timings.get(_name, 0.0) + time.perf_counter() - start
 
             sm.sweep = timed
-        solver = getattr(run.manager.submodel("fines_transport"), "solver", None)
-        timings["_species_solver"] = f"{type(solver).__module__}.{type(solver).__name__}"
+        solver = run.manager.submodel("fines_transport").solver
+        info["species_solver"] = f"{type(solver).__module__}.{type(solver).__name__}"
         return run
 
     return wrapped
@@ -74,8 +77,9 @@ def measure_once(resolution: str, keep: Path | None = None) -> dict[str, Any]:
     import fipyseg.runner as runner
 
     timings: dict[str, float] = {}
+    info: dict[str, str] = {}
     original = runner.build_run
-    runner.build_run = _timed_build(timings)
+    runner.build_run = _timed_build(timings, info)
     try:
         with tempfile.TemporaryDirectory() as tmp:
             scene = load_scene(SCENE, [], resolution)
@@ -86,9 +90,8 @@ def measure_once(resolution: str, keep: Path | None = None) -> dict[str, Any]:
                 shutil.copytree(Path(tmp) / "run", keep)
     finally:
         runner.build_run = original
-    species_solver = timings.pop("_species_solver", "?")
     return {
-        "species_solver": species_solver,
+        "species_solver": info.get("species_solver", "?"),
         "wall_s": wall,
         "cells": summary["cells"],
         "steps": summary["steps"],

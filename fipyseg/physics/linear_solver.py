@@ -1,8 +1,9 @@
 """A FiPy linear solver for the transient transport matrices: Jacobi-BiCGSTAB, FiPy's LU as the fallback.
 
-The fines transport and the level set's re-initialisation solve, at every
-sweep, a system whose matrix is the transient term plus upwind (two-point)
-fluxes: a positive diagonal that carries most of the weight. On such a
+The fines transport, the level set's re-initialisation and the granular
+energy balance solve, at every sweep, a system whose matrix is the transient
+term plus upwind and diffusive (two-point) fluxes: a positive diagonal that
+carries most of the weight. On such a
 matrix BiCGSTAB preconditioned by the inverse diagonal converges in a few
 iterations (7-9 on the default silo mesh, 3853 cells), about a tenth of
 the time of a sparse LU factorisation, which FiPy's ``LinearLUSolver``
@@ -64,7 +65,7 @@ class JacobiBicgstabSolver(LinearLUSolver):
     def _solve_(self, L: Any, x: np.ndarray, b: np.ndarray) -> np.ndarray:
         self.solves += 1
         diag = L.diagonal()
-        b_max = float(np.abs(b).max()) if b.size else 0.0
+        b_max = float(np.abs(b).max())
         if b_max > 0.0 and np.all(diag > 0.0) and np.all(np.isfinite(b)):
             inverse = 1.0 / diag
             precond = spla.LinearOperator(L.shape, matvec=lambda v: inverse * v, dtype=float)
@@ -99,8 +100,6 @@ def make_transport_solver(name: str) -> Any:
     import fipy as fp
     from fipy.solvers import solver_suite
 
-    if solver_suite != "scipy":
+    if name == "lu" or solver_suite != "scipy":
         return fp.LinearLUSolver(tolerance=1e-15)
-    if name == "lu":
-        return LinearLUSolver(tolerance=1e-15)
     return JacobiBicgstabSolver()

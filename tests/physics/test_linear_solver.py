@@ -48,9 +48,9 @@ def test_bicgstab_falls_back_to_lu():
         assert np.abs(got - ref).max() < 1e-13
 
 
-def test_the_submodels_take_the_solver_by_name():
-    from fipy.solvers.scipy.linearLUSolver import LinearLUSolver
+def test_the_solver_is_chosen_by_name():
+    import fipy as fp
 
     assert isinstance(make_transport_solver("bicgstab"), JacobiBicgstabSolver)
     lu = make_transport_solver("lu")
-    assert isinstance(lu, LinearLUSolver) and not isinstance(lu, JacobiBicgstabSolver)
+    assert isinstance(lu, fp.LinearLUSolver) and not isinstance(lu, JacobiBicgstabSolver)
