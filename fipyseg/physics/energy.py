@@ -65,6 +65,14 @@ Discretisation (finite volumes, FiPy terms, implicit Euler or quasi-steady):
   either insulated (``theta_top = None``) or a Dirichlet value
   ``theta_top`` (FiPy constraint), active only where the top cell is granular.
 
+The terms above are what :meth:`GranularEnergy.build_equation` builds. Without
+``theta_top`` the sweeps solve the same matrix and right-hand side assembled
+as one :class:`~fipyseg.physics.face_flux.TwoPointTerm` (the upwind and
+conduction fluxes on the faces, the transient term, the implicit coefficient
+and the sources on the cells), several times faster;
+``fipy_terms = True`` solves FiPy's terms (``tests/physics/test_energy.py``:
+the same theta to 1e-12, steady and transient).
+
 Without a ``rheology`` argument the production is eta gamma_dot^2 with eta
 from the ``viscosity`` field (read from the previous sweep, explicit): a
 Picard production, suitable only for rheologies that do not depend on theta.
@@ -84,6 +92,7 @@ from ..core.registry import Param
 from ..core.submodel import Submodel
 from ..errors import SceneError
 from ..geometry.mesh import face_cells
+from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
 from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
 from .mixture import Mixture
 from .rheology import Rheology
@@ -227,6 +236,14 @@ class GranularEnergy(Submodel, name="granular_energy"):
 
         self.equation_transient = self.build_equation(transient=True)
         self.equation_steady = self.build_equation(transient=False)
+        # the same equation as one TwoPointTerm (upwind advection and conduction on the faces, the
+        # transient term, the implicit coefficient and the source on the cells), assembled in one
+        # pass; FiPy's terms carry the Dirichlet constraint on 'top' (fipy_terms then stays True)
+        self._dist = np.asarray(m._cellDistances)
+        self._cells = CellCoefficientTerm(nc, var=self.theta)
+        self._faces = FaceFluxTerm(nf, var=self.theta)
+        self.equation_direct = TwoPointTerm(self._cells, self._faces, var=self.theta)
+        self.fipy_terms = self._top is not None
         self.solver = make_transport_solver(self.p["linear_solver"])
         self._update_mask()
         self.theta.setValue(np.where(self._granular, self.theta.value, p["theta_air"]))
@@ -295,15 +312,20 @@ class GranularEnergy(Submodel, name="granular_energy"):
         if self._top is not None:
             th_b[self._top] = p["theta_top"]
         d_f = 0.5 * (d[i0] + d[i1])
-        self.diff_coeff.setValue(w_f * p["kappa0"] * self.rho_g * d_f * sqrt_chord_mean(th[i0], th_b))
+        conduction = w_f * p["kappa0"] * self.rho_g * d_f * sqrt_chord_mean(th[i0], th_b)
+        self.diff_coeff.setValue(conduction)
 
         # advection, non-conservative upwind: F (theta_up - theta_P) summed over the faces
         div = np.zeros_like(th)
+        faces = self._faces
+        faces.clear()
+        faces.add_diffusion(np.where(inner, conduction * self._area / self._dist, 0.0))
         if self.face_velocity is not None:
             un = (np.asarray(self.face_velocity.value) * self._normals).sum(axis=0)
             un = np.where(inner, c * w_f * un, 0.0)
             self.conv_coeff.setValue(un * self._normals)
             flux = un * self._area
+            faces.add_upwind(flux)
             np.add.at(div, i0[inner], flux[inner])
             np.add.at(div, i1[inner], -flux[inner])
             div /= self._volume
@@ -329,6 +351,10 @@ class GranularEnergy(Submodel, name="granular_energy"):
         # (>= 0) and the off-diagonal entries are minus those fluxes: an M-matrix
         self.implicit_coeff.setValue(implicit + correction)
         self.explicit_source.setValue(explicit)
+        cells = self._cells
+        cells.transient[:] = cells.transient_old[:] = c * w
+        cells.implicit[:] = implicit + correction
+        cells.source[:] = explicit
 
     # -- time stepping --------------------------------------------------------------------
     def begin_step(self, t: float, dt: float) -> None:
@@ -340,7 +366,12 @@ class GranularEnergy(Submodel, name="granular_energy"):
         before = np.maximum(np.array(self.theta.value, dtype=float), p["theta_min"])
         self._update_coefficients()
         steady = p["steady"] or not math.isfinite(dt)
-        eq = self.equation_steady if steady else self.equation_transient
+        if self.fipy_terms:
+            eq = self.equation_steady if steady else self.equation_transient
+        else:
+            eq = self.equation_direct
+            if steady:
+                self._cells.transient[:] = self._cells.transient_old[:] = 0.0
         with np.errstate(invalid="ignore", divide="ignore"):
             if steady:
                 eq.solve(var=self.theta, solver=self.solver)

@@ -30,6 +30,16 @@ with the old value weighted by ``a_old``, assembled as one diagonal and one
 right-hand side instead of FiPy's ``TransientTerm``, ``ImplicitSourceTerm``
 and source variable, each of which builds and adds its own sparse matrix
 through lazily evaluated coefficient variables.
+
+:class:`TwoPointTerm` is the sum of one of each as a single FiPy term. On
+FiPy's SciPy matrices it writes the values of a sparsity pattern computed
+once per mesh (one ``numpy.bincount`` over the face and cell coefficients),
+where FiPy's sum of two terms builds four face matrices and a diagonal, adds
+them and zeroes its cached matrices entry by entry at every assembly: about
+a tenth of the time on the silo meshes (``tests/physics/test_face_flux.py``
+checks the matrix and the right-hand side against that sum). Under another
+FiPy solver suite, or with boundary conditions, it assembles through the two
+terms.
 """
 
 from __future__ import annotations
@@ -37,10 +47,12 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
+from fipy.matrices.scipyMatrix import _ScipyMeshMatrix
 from fipy.terms.cellTerm import CellTerm
 from fipy.terms.faceTerm import FaceTerm
 
-__all__ = ["CellCoefficientTerm", "FaceFluxTerm"]
+__all__ = ["CellCoefficientTerm", "FaceFluxTerm", "TwoPointTerm"]
 
 
 class FaceFluxTerm(FaceTerm):
@@ -182,10 +194,109 @@ class CellCoefficientTerm(CellTerm):
         transientGeomCoeff: Any = None,  # noqa: N803
         diffusionGeomCoeff: Any = None,  # noqa: N803
     ) -> tuple[Any, Any, np.ndarray]:
+        diagonal, b = self._diagonal_and_rhs(var, dt)
+        matrix = self._getMatrix(SparseMatrix=SparseMatrix, mesh=var.mesh, nonZerosPerRow=1)
+        matrix.addAtDiagonal(diagonal)
+        return (var, matrix, b)
+
+    def _diagonal_and_rhs(self, var: Any, dt: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The matrix diagonal ``V (a / dt + c)`` and the right-hand side ``V (a_old v_old / dt + s)``."""
         dt = self._checkDt(dt)
         volume = np.asarray(var.mesh.cellVolumes)
         old = np.asarray(var.old.value, dtype=float)
-        b = volume * (self.transient_old * old / dt + self.source)
-        matrix = self._getMatrix(SparseMatrix=SparseMatrix, mesh=var.mesh, nonZerosPerRow=1)
-        matrix.addAtDiagonal(volume * (self.transient / dt + self.implicit))
-        return (var, matrix, b)
+        return volume * (self.transient / dt + self.implicit), volume * (self.transient_old * old / dt + self.source)
+
+
+class TwoPointTerm(FaceTerm):
+    """``cells + faces`` as one FiPy term, assembled in one pass on FiPy's SciPy matrices.
+
+    The term holds the two terms, not copies: coefficients written into
+    ``cells`` and ``faces`` between sweeps are what the next assembly uses.
+    Negation and scaling by a number give a term on the same two, scaled.
+
+    Parameters
+    ----------
+    cells, faces
+        The cell terms (transient, implicit sink, source) and the face fluxes.
+    var
+        The FiPy variable the term applies to (optional, as for FiPy's terms).
+    """
+
+    def __init__(self, cells: CellCoefficientTerm, faces: FaceFluxTerm, var: Any = None, scale: float = 1.0) -> None:
+        FaceTerm.__init__(self, coeff=1.0, var=var if var is not None else (faces.var or cells.var))
+        self.cells, self.faces, self.scale = cells, faces, float(scale)
+        self._pattern: tuple | None = None
+
+    def __repr__(self) -> str:
+        return f"TwoPointTerm({self.cells!r}, {self.faces!r}, scale={self.scale:g})"
+
+    def __neg__(self) -> TwoPointTerm:
+        return TwoPointTerm(self.cells, self.faces, var=self.var, scale=-self.scale)
+
+    def __mul__(self, other: Any) -> TwoPointTerm:
+        if not isinstance(other, (int, float)):
+            return NotImplemented
+        return TwoPointTerm(self.cells, self.faces, var=self.var, scale=float(other) * self.scale)
+
+    __rmul__ = __mul__
+
+    # -- FiPy's term interface ------------------------------------------------------------
+    def _checkVar(self, var: Any) -> None:
+        self.cells._checkVar(var)
+        self.faces._checkVar(var)
+
+    def _getDefaultSolver(self, var: Any, solver: Any, *args: Any, **kwargs: Any) -> Any:
+        return self.faces._getDefaultSolver(var, solver, *args, **kwargs)
+
+    def _sparsity(self, mesh: Any) -> tuple:
+        """CSR ``indptr`` and ``indices`` of the diagonal and the interior faces' pairs, and where each
+        coefficient goes in the CSR values: the faces' ``c1`` at (1, 1), ``c2`` at (1, 2), ``-c1`` at
+        (2, 1), ``-c2`` at (2, 2), then the diagonal (computed once per mesh)."""
+        if self._pattern is None or self._pattern[0] is not mesh:
+            n = mesh.numberOfCells
+            interior = np.flatnonzero(np.asarray(mesh.interiorFaces))
+            id1, id2 = (np.asarray(ids)[interior].astype(np.int64) for ids in mesh._adjacentCellIDs)
+            cells = np.arange(n, dtype=np.int64)
+            rows = np.concatenate([id1, id1, id2, id2, cells])
+            cols = np.concatenate([id1, id2, id1, id2, cells])
+            keys, slots = np.unique(rows * n + cols, return_inverse=True)
+            indptr = np.searchsorted(keys // n, np.arange(n + 1)).astype(np.int32)
+            indices = (keys % n).astype(np.int32)
+            self._pattern = (mesh, interior, indptr, indices, slots.ravel(), keys.size)
+        return self._pattern
+
+    def _buildMatrix(
+        self,
+        var: Any,
+        SparseMatrix: Any,  # noqa: N803 (FiPy's argument name)
+        boundaryConditions: Any = (),  # noqa: N803
+        dt: Any = None,
+        transientGeomCoeff: Any = None,  # noqa: N803
+        diffusionGeomCoeff: Any = None,  # noqa: N803
+    ) -> tuple[Any, Any, np.ndarray]:
+        mesh = var.mesh
+        scipy_matrix = isinstance(SparseMatrix, type) and issubclass(SparseMatrix, _ScipyMeshMatrix)
+        if boundaryConditions or not scipy_matrix or mesh.communicator.Nproc > 1:
+            cells, faces = (
+                (self.cells, self.faces) if self.scale == 1.0 else (self.scale * self.cells, self.scale * self.faces)
+            )
+            var, matrix, b = faces._buildMatrix(var, SparseMatrix, boundaryConditions, dt)
+            _, cell_matrix, cell_b = cells._buildMatrix(var, SparseMatrix, (), dt)
+            matrix += cell_matrix
+            return (var, matrix, b + cell_b)
+        diagonal, b = self.cells._diagonal_and_rhs(var, dt)
+        _, interior, indptr, indices, slots, nnz = self._sparsity(mesh)
+        c1, c2 = self.faces.c1[interior], self.faces.c2[interior]
+        values = np.bincount(slots, weights=np.concatenate([c1, c2, -c1, -c2, diagonal]), minlength=nnz)
+        matrix = self._getMatrix(SparseMatrix=SparseMatrix, mesh=mesh)
+        n = mesh.numberOfCells
+        csr = sp.csr_matrix((self.scale * values, indices, indptr), shape=(n, n), copy=False)
+        csr.has_sorted_indices = True
+        matrix.matrix = csr
+        return (var, matrix, self.scale * b)
+
+    def _getMatrix(self, SparseMatrix: Any, mesh: Any, nonZerosPerRow: Any = 0) -> Any:  # noqa: N803
+        # the values are written whole at every assembly: FiPy's zeroing of the cached matrix is not needed
+        if not hasattr(self, "_sparsematrix"):
+            self._sparsematrix = SparseMatrix(mesh=mesh, nonZerosPerRow=nonZerosPerRow)
+        return self._sparsematrix

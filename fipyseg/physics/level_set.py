@@ -49,7 +49,8 @@ included):
   upwind parts and the diffusion as one
   :class:`~fipyseg.physics.face_flux.FaceFluxTerm`, and the transient term
   and the explicit divergence as one
-  :class:`~fipyseg.physics.face_flux.CellCoefficientTerm`;
+  :class:`~fipyseg.physics.face_flux.CellCoefficientTerm`, assembled
+  together as one :class:`~fipyseg.physics.face_flux.TwoPointTerm`;
   ``fipy_terms = True`` uses FiPy's own terms, the same result to
   round-off). The converged
   nonlinear step is monotone, with 0 and 1 as solutions, so phi stays in
@@ -93,7 +94,7 @@ from ..core.registry import Param
 from ..core.submodel import Submodel, fraction_bounds_problem
 from ..geometry.mesh import face_cells
 from .domain import DENSITY_PARAMS, BlendedDensity, check_density_pair
-from .face_flux import CellCoefficientTerm, FaceFluxTerm
+from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
 from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
 
 #: initial interfaces a scene can name (``domain.initial_shape``)
@@ -289,7 +290,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self._reinit_cells = CellCoefficientTerm(m.numberOfCells, var=self._stage)
         self._reinit_cells.transient[:] = 1.0
         self._reinit_cells.transient_old[:] = 1.0
-        self._reinit = self._reinit_cells + self._compress_term == 0.0
+        self._reinit = TwoPointTerm(self._reinit_cells, self._compress_term, var=self._stage)
         self.dtau = self.p["reinit_dtau_factor"] * float(self.h.min())
         self._solver = make_transport_solver(self.p["linear_solver"])
 

@@ -25,15 +25,16 @@ the LU then takes over, at the cost of the failed attempt.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
-import scipy.sparse.linalg as spla
+import scipy.sparse as sp
 from fipy.solvers.scipy.linearLUSolver import LinearLUSolver
 
 from ..core.registry import Param
 
-__all__ = ["LINEAR_SOLVER_PARAM", "JacobiBicgstabSolver", "make_transport_solver"]
+__all__ = ["LINEAR_SOLVER_PARAM", "JacobiBicgstabSolver", "jacobi_bicgstab", "make_transport_solver"]
 
 #: the ``linear_solver`` parameter of the submodels that solve with :func:`make_transport_solver`
 LINEAR_SOLVER_PARAM = Param(
@@ -67,20 +68,14 @@ class JacobiBicgstabSolver(LinearLUSolver):
         diag = L.diagonal()
         b_max = float(np.abs(b).max())
         if b_max > 0.0 and np.all(diag > 0.0) and np.all(np.isfinite(b)):
-            inverse = 1.0 / diag
-            precond = spla.LinearOperator(L.shape, matvec=lambda v: inverse * v, dtype=float)
             # iterated to round-off (BiCGSTAB's 2-norm target): the residual, not only its max-norm
             # bound, sets how well the solve conserves (its sum over the cells)
-            y, info = spla.bicgstab(
-                L,
-                b,
-                x0=np.array(x, dtype=float),
-                rtol=1e-15,
-                atol=0.0,
-                maxiter=self.krylov_iterations,
-                M=precond,
-            )
-            if info == 0 and np.all(np.isfinite(y)) and float(np.abs(L @ y - b).max()) <= self.krylov_tolerance * b_max:
+            y = jacobi_bicgstab(L, b, np.array(x, dtype=float), 1.0 / diag, 1e-15, self.krylov_iterations)
+            if (
+                y is not None
+                and np.all(np.isfinite(y))
+                and float(np.abs(L @ y - b).max()) <= self.krylov_tolerance * b_max
+            ):
                 x[:] = y
                 return x
         elif b_max == 0.0 and np.all(diag > 0.0):
@@ -88,6 +83,52 @@ class JacobiBicgstabSolver(LinearLUSolver):
             return x
         self.fallbacks += 1
         return super()._solve_(L, x, b)
+
+
+def jacobi_bicgstab(
+    matrix: sp.spmatrix, b: np.ndarray, x: np.ndarray, inverse_diagonal: np.ndarray, rtol: float, maxiter: int
+) -> np.ndarray | None:
+    """BiCGSTAB (van der Vorst 1992) preconditioned by ``inverse_diagonal``; None if it does not converge.
+
+    Iterates from ``x`` (overwritten) until the 2-norm of the recursively
+    updated residual is below ``rtol`` times that of ``b``, at most
+    ``maxiter`` times, and gives up on a breakdown (``rho`` or ``omega``
+    below the square of the machine epsilon, as SciPy's ``bicgstab``). The
+    same iteration as SciPy's, on the matrix and arrays directly: SciPy wraps
+    both in linear operators, whose calls cost more than the products on a
+    few thousand cells.
+    """
+    tiny = np.finfo(float).eps ** 2
+    target = rtol * math.sqrt(float(np.dot(b, b)))
+    r = b - matrix @ x
+    r_hat = r.copy()
+    rho_old = alpha = omega = 1.0
+    p = v = np.zeros_like(b)
+    for k in range(maxiter):
+        if math.sqrt(float(np.dot(r, r))) < target:
+            return x
+        rho = float(np.dot(r_hat, r))
+        if abs(rho) < tiny or (k > 0 and abs(omega) < tiny):
+            return None
+        p = r.copy() if k == 0 else r + (rho / rho_old) * (alpha / omega) * (p - omega * v)
+        p_hat = inverse_diagonal * p
+        v = matrix @ p_hat
+        rv = float(np.dot(r_hat, v))
+        if rv == 0.0:
+            return None
+        alpha = rho / rv
+        s = r - alpha * v
+        x += alpha * p_hat
+        if math.sqrt(float(np.dot(s, s))) < target:
+            return x
+        s_hat = inverse_diagonal * s
+        t = matrix @ s_hat
+        tt = float(np.dot(t, t))
+        omega = float(np.dot(t, s)) / tt if tt > 0.0 else 0.0
+        x += omega * s_hat
+        r = s - omega * t
+        rho_old = rho
+    return None
 
 
 def make_transport_solver(name: str) -> Any:

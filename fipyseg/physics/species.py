@@ -51,7 +51,7 @@ from ..core.registry import Param
 from ..core.submodel import Submodel, fraction_bounds_problem
 from ..errors import SceneError
 from ..geometry.mesh import face_cells
-from .face_flux import CellCoefficientTerm, FaceFluxTerm
+from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
 from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
 from .mixture import Mixture
 from .percolation import DiffusionModel, NoDiffusion, PercolationModel
@@ -237,7 +237,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         advection and the percolation are one :class:`FaceFluxTerm` of the
         upwind fluxes, and the transient term, the outflow and the explicit
         sources one :class:`CellCoefficientTerm` (the old value weighted by
-        the old phi). ``"upwind_terms"``: FiPy's own terms, the fluxes as
+        the old phi), both assembled as one :class:`TwoPointTerm`. ``"upwind_terms"``: FiPy's own terms, the fluxes as
         ``UpwindConvectionTerm`` of the face coefficient fields
         ``bulk_coeff``, ``perc_coeff`` and ``perc_reverse``, with
         ``TransientTerm``, ``ImplicitSourceTerm`` and the sources as cell
@@ -248,7 +248,7 @@ class FinesTransport(Submodel, name="fines_transport"):
             raise ValueError(f"convection must be 'face_flux' or 'upwind_terms', not {convection!r}")
         self._fipy_coefficients = convection == "upwind_terms"
         if convection == "face_flux":
-            equation = self.cell_term + self.flux_term
+            equation = TwoPointTerm(self.cell_term, self.flux_term)
             if self._with_diffusion:
                 return equation == fp.DiffusionTerm(coeff=self.diff_coeff)  # div(phi D grad omega)
             return equation == 0.0

@@ -271,6 +271,30 @@ def test_masking_air_is_held_and_interface_is_insulated():
     assert np.max(np.abs(weighted[granular] - alone) / alone) < 1e-12
 
 
+@pytest.mark.parametrize("dt", [math.inf, 2e-3])
+def test_direct_assembly_is_fipys_terms(dt):
+    """The equation as one TwoPointTerm gives FiPy's terms' theta to round-off, steady and transient."""
+    ny, air_rows = 10, 4
+    h = 1e-3 * ny
+    silo = column(ny + air_rows, 1e-3 * (ny + air_rows), nx=3)
+    results = {}
+    for fipy_terms in (False, True):
+        given = _Given(
+            shear_rate=lambda x, y: 5.0 + 20.0 * y / h,
+            phi=lambda x, y: np.where(y < h, 0.8, 0.0),
+            face_velocity=(0.01, -0.02),
+        )
+        rheo = ArtoniRheology(cap="hard")
+        energy = GranularEnergy(rheology=rheo, theta_initial=0.08, theta_air=0.3, tolerance=1e-13)
+        manager(silo, given, energy, rheo, dt=1.0)
+        energy.fipy_terms = fipy_terms
+        for _ in range(1 if math.isinf(dt) else 3):
+            sweep_to_convergence(energy, dt, tol=1e-13)
+        results[fipy_terms] = np.array(energy.theta.value)
+    assert np.ptp(results[True]) > 0.01  # theta changed: the comparison is not trivial
+    assert np.max(np.abs(results[False] - results[True]) / results[True]) < 1e-12
+
+
 def test_top_dirichlet_is_inactive_above_air():
     ny, nx = 6, 3
     silo = column(ny + 2, 8e-3, nx=nx)

@@ -1,4 +1,4 @@
-"""FaceFluxTerm and CellCoefficientTerm against FiPy's own terms (the same matrices, assembled directly).
+"""FaceFluxTerm, CellCoefficientTerm and TwoPointTerm against FiPy's own terms (the same matrices, assembled directly).
 
 The fines transport solves its bulk advection and percolation as one
 :class:`~fipyseg.physics.face_flux.FaceFluxTerm` of upwind fluxes; the
@@ -16,7 +16,7 @@ import pytest
 
 from fipyseg.geometry.mesh import face_cells
 from fipyseg.physics import FinesTransport
-from fipyseg.physics.face_flux import CellCoefficientTerm, FaceFluxTerm
+from fipyseg.physics.face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
 
 from .conftest import make_run
 
@@ -98,6 +98,51 @@ def test_cell_coefficient_term_and_diffusion_are_fipys_terms():
         (term == 0.0).solve(var=w)
     with pytest.raises(ValueError, match="cells"):
         (CellCoefficientTerm(3) == 0.0).solve(var=w, dt=0.1)
+
+
+def _system(eq, var, dt):
+    solver = fp.LinearLUSolver(tolerance=1e-15)
+    eq._prepareLinearSystem(var=var, solver=solver, boundaryConditions=(), dt=dt)
+    return solver.matrix.matrix.toarray(), np.array(solver.RHSvector)
+
+
+def test_two_point_term_is_the_sum_of_its_terms():
+    """One assembly of cells + faces: FiPy's sum's matrix and right-hand side, on the terms' current values."""
+    import functools
+
+    from fipy.matrices.scipyMatrix import _ScipyMeshMatrix
+
+    mesh = fp.Tri2D(nx=6, ny=5, dx=0.1, dy=0.1)
+    rng = np.random.default_rng(3)
+    fc = face_cells(mesh)
+    n = mesh.numberOfCells
+    cells, faces = CellCoefficientTerm(n), FaceFluxTerm(mesh.numberOfFaces)
+    w = fp.CellVariable(mesh=mesh, value=rng.random(n), hasOld=True)
+    w.updateOld()
+    combined = TwoPointTerm(cells, faces)
+    for _ in range(2):  # new values written into the two terms are what the next assembly uses
+        cells.transient[:], cells.transient_old[:] = 1.0 + rng.random(n), 1.0 + rng.random(n)
+        cells.implicit[:], cells.source[:] = rng.random(n), rng.normal(size=n)
+        faces.clear()
+        faces.add_upwind(rng.normal(size=mesh.numberOfFaces) * fc.interior)
+        faces.add_diffusion(rng.random(mesh.numberOfFaces) * fc.interior)
+        for factor in (1.0, -1.0, 2.5):
+            matrix, rhs = _system(factor * (cells + faces) == 0.0, w, 0.1)
+            assert np.abs(matrix).max() > 1.0 and np.abs(rhs).max() > 0.01
+            got, got_rhs = _system(
+                combined if factor == 1.0 else (-combined if factor == -1.0 else factor * combined), w, 0.1
+            )
+            assert np.abs(got - matrix).max() <= 1e-14 * np.abs(matrix).max()
+            assert np.abs(got_rhs - rhs).max() <= 1e-15 * np.abs(rhs).max()
+    # the path for other matrix classes (other solver suites) assembles through the two terms
+    generic = functools.partial(_ScipyMeshMatrix)
+    for factor in (1.0, -2.0):
+        _, matrix, rhs = (factor * combined)._buildMatrix(w, generic, dt=0.1)
+        ref, ref_rhs = _system(factor * (cells + faces) == 0.0, w, 0.1)
+        assert np.abs(matrix.matrix.toarray() - ref).max() <= 1e-14 * np.abs(ref).max()
+        assert np.abs(rhs - ref_rhs).max() <= 1e-15 * np.abs(ref_rhs).max()
+    with pytest.raises(ValueError, match="faces"):
+        TwoPointTerm(cells, FaceFluxTerm(3)).solve(var=w, dt=0.1)
 
 
 class UpwindTermsTransport(FinesTransport, name="test_upwind_terms_fines"):

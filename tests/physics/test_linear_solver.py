@@ -4,7 +4,7 @@ import fipy as fp
 import numpy as np
 import pytest
 
-from fipyseg.physics.linear_solver import JacobiBicgstabSolver, make_transport_solver
+from fipyseg.physics.linear_solver import JacobiBicgstabSolver, jacobi_bicgstab, make_transport_solver
 
 
 def _transport(solver, velocity=(1.0, 0.3), dt=0.02, diffusion=1e-3, source=0.0):
@@ -46,6 +46,34 @@ def test_bicgstab_falls_back_to_lu():
         ref, _ = _transport(make_transport_solver("lu"), dt=dt)
         assert capped.fallbacks == 1
         assert np.abs(got - ref).max() < 1e-13
+
+
+def test_jacobi_bicgstab_is_scipys_iteration():
+    """The direct BiCGSTAB takes SciPy's steps: the same iterate after k steps and solution; None on a breakdown."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    rng = np.random.default_rng(4)
+    n = 400
+    a = sp.random(n, n, density=0.01, random_state=5, format="csr")
+    a = (a + sp.diags(np.asarray(abs(a).sum(axis=1)).ravel() * rng.uniform(0.6, 1.5, n) + 0.1)).tocsr()
+    b = rng.normal(size=n)
+    inverse = 1.0 / a.diagonal()
+    precond = spla.LinearOperator(a.shape, matvec=lambda v: inverse * v, dtype=float)
+    for steps in (1, 3, 6):
+        ours = np.zeros(n)
+        assert jacobi_bicgstab(a, b, ours, inverse, 1e-15, steps) is None  # not at round-off yet
+        theirs, info = spla.bicgstab(a, b, x0=np.zeros(n), rtol=1e-15, atol=0.0, maxiter=steps, M=precond)
+        assert info == steps
+        assert np.abs(ours - theirs).max() < 1e-12 * np.abs(theirs).max()
+    x = jacobi_bicgstab(a, b, np.zeros(n), inverse, 1e-15, 200)
+    ref, info = spla.bicgstab(a, b, x0=np.zeros(n), rtol=1e-15, atol=0.0, maxiter=200, M=precond)
+    assert info == 0 and x is not None
+    assert np.abs(a @ x - b).max() < 1e-13 * np.abs(b).max()
+    assert np.abs(x - ref).max() < 1e-13 * np.abs(ref).max()
+    # r_hat . A p = 0 at the first step: a breakdown
+    swap = sp.csr_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))
+    assert jacobi_bicgstab(swap, np.array([1.0, 0.0]), np.zeros(2), np.ones(2), 1e-15, 10) is None
 
 
 def test_the_solver_is_chosen_by_name():
