@@ -14,6 +14,7 @@ from pathlib import Path
 
 import fipy as fp
 import numpy as np
+import scipy.sparse as sp
 from fipy.meshes.mesh import Mesh as _FiPyMesh
 from fipy.tools.numerix import MA
 
@@ -159,6 +160,32 @@ def face_cells(mesh) -> FaceCells:
         area=np.asarray(mesh._faceAreas),
         volume=np.asarray(mesh.cellVolumes),
     )
+
+
+def gauss_gradient_operator(mesh) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """FiPy's cell gradient ``CellVariable.grad`` (without constraints) as two sparse matrices (1/m).
+
+    ``grad v = (Gx @ v, Gy @ v)``: the Gauss sum over the faces of a cell of
+    the face value (FiPy's ``arithmeticFaceValue``, linear in the two cells;
+    the cell's own value on the boundary) times the face's area projection,
+    over the cell volume. A product with these costs a few microseconds where
+    FiPy's lazily evaluated gradient variable costs milliseconds.
+    """
+    fc = face_cells(mesh)
+    n, faces = mesh.numberOfCells, np.arange(mesh.numberOfFaces)
+    alpha = np.asarray(mesh._faceToCellDistanceRatio, dtype=float)
+    interp = sp.csr_matrix(
+        (np.r_[1.0 - alpha, alpha], (np.r_[faces, faces], np.r_[fc.id0, fc.id1])), shape=(faces.size, n)
+    )
+    inner = faces[fc.interior]
+    rows = np.r_[fc.id0, fc.id1[inner]]
+    cols = np.r_[faces, inner]
+    projections = np.asarray(mesh._areaProjections, dtype=float)
+    out = []
+    for k in range(2):
+        vals = np.r_[projections[k], -projections[k][inner]] / fc.volume[rows]
+        out.append((sp.csr_matrix((vals, (rows, cols)), shape=(n, faces.size)) @ interp).tocsr())
+    return out[0], out[1]
 
 
 def planar_face_lengths(mesh) -> np.ndarray:

@@ -321,3 +321,20 @@ def test_face_mask_is_a_face_variable(meshes):
 def test_types():
     assert isinstance(preset_geometry("sheared-column"), ColumnGeometry)
     assert isinstance(preset_geometry("tall-mass"), SiloGeometry)
+
+
+@pytest.mark.parametrize("case", [("short-funnel", False), ("short-funnel", True)], ids=case_id)
+def test_gauss_gradient_operator_is_fipys_gradient(meshes, case):
+    """The sparse gradient operator gives FiPy's ``grad`` to round-off, planar and axisymmetric."""
+    from fipyseg.geometry.mesh import gauss_gradient_operator
+
+    m = meshes[case].mesh
+    x, y = np.asarray(m.cellCenters.value)
+    rng = np.random.default_rng(7)
+    for values in (rng.random(m.numberOfCells), 3.0 * x - 2.0 * y + 1.0):
+        v = fp.CellVariable(mesh=m, value=values)
+        gx, gy = gauss_gradient_operator(m)
+        ref = np.asarray(v.grad.value)
+        # round-off of a sum of face terms of size |v| A / V: bounded relative to their sum
+        scale = max(abs(g).sum(axis=1).max() for g in (gx, gy)) * np.abs(values).max()
+        assert np.abs(np.vstack([gx @ values, gy @ values]) - ref).max() <= 1e-14 * scale
