@@ -51,7 +51,7 @@ class JacobiBicgstabSolver(LinearLUSolver):
     Parameters
     ----------
     tolerance:
-        Accepted max-norm residual relative to max |b| (-).
+        Accepted max-norm residual relative to ``max |b|`` (-).
     iterations:
         Most BiCGSTAB iterations before the LU fallback.
     """
