@@ -35,9 +35,10 @@ through lazily evaluated coefficient variables.
 FiPy's SciPy matrices it writes the values of a sparsity pattern computed
 once per mesh (one ``numpy.bincount`` over the face and cell coefficients),
 where FiPy's sum of two terms builds four face matrices and a diagonal, adds
-them and zeroes its cached matrices entry by entry at every assembly: about
-a tenth of the time on the silo meshes (``tests/physics/test_face_flux.py``
-checks the matrix and the right-hand side against that sum). Under another
+them and zeroes its cached matrices entry by entry at every assembly
+(0.3-0.4 ms instead of 7-12 ms a sweep on the default silo mesh;
+``tests/physics/test_face_flux.py`` checks the matrix and the right-hand
+side against that sum). Under another
 FiPy solver suite, or with boundary conditions, it assembles through the two
 terms.
 """
@@ -220,6 +221,8 @@ class TwoPointTerm(FaceTerm):
         The cell terms (transient, implicit sink, source) and the face fluxes.
     var
         The FiPy variable the term applies to (optional, as for FiPy's terms).
+    scale
+        Factor on the whole term (-): what negation and ``number * term`` give.
     """
 
     def __init__(self, cells: CellCoefficientTerm, faces: FaceFluxTerm, var: Any = None, scale: float = 1.0) -> None:
