@@ -305,7 +305,6 @@ class GranularEnergy(Submodel, name="granular_energy"):
         d = self.diameter()
 
         w_f = np.where(inner, np.minimum(w[i0], w[i1]), w[i0])
-        self.transient_coeff.setValue(c * w)
 
         # conduction, Kirchhoff chord mean of sqrt(theta) at the faces
         th_b = th[i1].copy()
@@ -313,19 +312,14 @@ class GranularEnergy(Submodel, name="granular_energy"):
             th_b[self._top] = p["theta_top"]
         d_f = 0.5 * (d[i0] + d[i1])
         conduction = w_f * p["kappa0"] * self.rho_g * d_f * sqrt_chord_mean(th[i0], th_b)
-        self.diff_coeff.setValue(conduction)
 
         # advection, non-conservative upwind: F (theta_up - theta_P) summed over the faces
         div = np.zeros_like(th)
-        faces = self._faces
-        faces.clear()
-        faces.add_diffusion(np.where(inner, conduction * self._area / self._dist, 0.0))
+        un = np.zeros_like(conduction)
         if self.face_velocity is not None:
             un = (np.asarray(self.face_velocity.value) * self._normals).sum(axis=0)
             un = np.where(inner, c * w_f * un, 0.0)
-            self.conv_coeff.setValue(un * self._normals)
             flux = un * self._area
-            faces.add_upwind(flux)
             np.add.at(div, i0[inner], flux[inner])
             np.add.at(div, i1[inner], -flux[inner])
             div /= self._volume
@@ -348,13 +342,22 @@ class GranularEnergy(Submodel, name="granular_energy"):
         explicit = explicit + np.where(air, penalty * p["theta_air"], 0.0)
 
         # with the correction, the advective diagonal is the sum of the counted inflow fluxes
-        # (>= 0) and the off-diagonal entries are minus those fluxes: an M-matrix
-        self.implicit_coeff.setValue(implicit + correction)
-        self.explicit_source.setValue(explicit)
-        cells = self._cells
-        cells.transient[:] = cells.transient_old[:] = c * w
-        cells.implicit[:] = implicit + correction
-        cells.source[:] = explicit
+        # (>= 0) and the off-diagonal entries are minus those fluxes: an M-matrix. The coefficients go
+        # to the equation that the sweep solves: FiPy's terms or the TwoPointTerm
+        if self.fipy_terms:
+            self.transient_coeff.setValue(c * w)
+            self.diff_coeff.setValue(conduction)
+            self.conv_coeff.setValue(un * self._normals)
+            self.implicit_coeff.setValue(implicit + correction)
+            self.explicit_source.setValue(explicit)
+        else:
+            faces, cells = self._faces, self._cells
+            faces.clear()
+            faces.add_diffusion(np.where(inner, conduction * self._area / self._dist, 0.0))
+            faces.add_upwind(un * self._area)
+            cells.transient[:] = cells.transient_old[:] = c * w
+            cells.implicit[:] = implicit + correction
+            cells.source[:] = explicit
 
     # -- time stepping --------------------------------------------------------------------
     def begin_step(self, t: float, dt: float) -> None:
