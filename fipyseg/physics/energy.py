@@ -239,7 +239,8 @@ class GranularEnergy(Submodel, name="granular_energy"):
         # the same equation as one TwoPointTerm (upwind advection and conduction on the faces, the
         # transient term, the implicit coefficient and the source on the cells), assembled in one
         # pass; FiPy's terms carry the Dirichlet constraint on 'top' (fipy_terms then stays True)
-        self._dist = np.asarray(m._cellDistances)
+        # A / d of the interior faces (m, or m^2/rad axisymmetric): conduction only crosses those
+        self._area_per_distance = np.where(self._interior, self._area / np.asarray(m._cellDistances), 0.0)
         self._cells = CellCoefficientTerm(nc, var=self.theta)
         self._faces = FaceFluxTerm(nf, var=self.theta)
         self.equation_direct = TwoPointTerm(self._cells, self._faces, var=self.theta)
@@ -353,7 +354,7 @@ class GranularEnergy(Submodel, name="granular_energy"):
         else:
             faces, cells = self._faces, self._cells
             faces.clear()
-            faces.add_diffusion(np.where(inner, conduction * self._area / self._dist, 0.0))
+            faces.add_diffusion(conduction * self._area_per_distance)
             faces.add_upwind(un * self._area)
             cells.transient[:] = cells.transient_old[:] = c * w
             cells.implicit[:] = implicit + correction

@@ -233,13 +233,18 @@ class TwoPointTerm(FaceTerm):
     def __repr__(self) -> str:
         return f"TwoPointTerm({self.cells!r}, {self.faces!r}, scale={self.scale:g})"
 
+    def _scaled(self, factor: float) -> TwoPointTerm:
+        out = TwoPointTerm(self.cells, self.faces, var=self.var, scale=factor * self.scale)
+        out._pattern = self._pattern  # the same mesh and faces: the sparsity pattern is shared
+        return out
+
     def __neg__(self) -> TwoPointTerm:
-        return TwoPointTerm(self.cells, self.faces, var=self.var, scale=-self.scale)
+        return self._scaled(-1.0)
 
     def __mul__(self, other: Any) -> TwoPointTerm:
         if not isinstance(other, (int, float)):
             return NotImplemented
-        return TwoPointTerm(self.cells, self.faces, var=self.var, scale=float(other) * self.scale)
+        return self._scaled(float(other))
 
     __rmul__ = __mul__
 
