@@ -56,7 +56,28 @@ from fipy.terms.faceTerm import FaceTerm
 __all__ = ["CellCoefficientTerm", "FaceFluxTerm", "TwoPointTerm"]
 
 
-class FaceFluxTerm(FaceTerm):
+class _ScalableTerm:
+    """Negation and ``number * term`` through the subclass's ``_scaled(factor)``, as FiPy's term algebra needs.
+
+    Listed before FiPy's term class in the bases: FiPy's ``Term`` defines both
+    operators as not implemented.
+    """
+
+    def _scaled(self, factor: float) -> Any:
+        raise NotImplementedError
+
+    def __neg__(self) -> Any:
+        return self._scaled(-1.0)
+
+    def __mul__(self, other: Any) -> Any:
+        if not isinstance(other, (int, float)):
+            return NotImplemented
+        return self._scaled(float(other))
+
+    __rmul__ = __mul__
+
+
+class FaceFluxTerm(_ScalableTerm, FaceTerm):
     """Implicit face fluxes ``F_f = c1_f v_1 + c2_f v_2`` (see the module docstring).
 
     Parameters
@@ -75,19 +96,10 @@ class FaceFluxTerm(FaceTerm):
     def __repr__(self) -> str:
         return f"FaceFluxTerm(faces={self.c1.size})"
 
-    def __neg__(self) -> FaceFluxTerm:
+    def _scaled(self, factor: float) -> FaceFluxTerm:
         out = FaceFluxTerm(self.c1.size, var=self.var)
-        out.c1, out.c2 = -self.c1, -self.c2
+        out.c1, out.c2 = factor * self.c1, factor * self.c2
         return out
-
-    def __mul__(self, other: Any) -> FaceFluxTerm:
-        if not isinstance(other, (int, float)):
-            return NotImplemented
-        out = FaceFluxTerm(self.c1.size, var=self.var)
-        out.c1, out.c2 = other * self.c1, other * self.c2
-        return out
-
-    __rmul__ = __mul__
 
     def clear(self) -> None:
         """Set every weight to zero."""
@@ -128,7 +140,7 @@ class FaceFluxTerm(FaceTerm):
         return solver or DefaultAsymmetricSolver(*args, **kwargs)
 
 
-class CellCoefficientTerm(CellTerm):
+class CellCoefficientTerm(_ScalableTerm, CellTerm):
     """``a v / dt + c v - s`` per unit volume, the old value weighted by ``a_old`` (module docstring).
 
     The arrays ``transient`` (a), ``transient_old`` (a_old), ``implicit`` (c,
@@ -162,16 +174,6 @@ class CellCoefficientTerm(CellTerm):
         out.transient, out.transient_old = factor * self.transient, factor * self.transient_old
         out.implicit, out.source = factor * self.implicit, factor * self.source
         return out
-
-    def __neg__(self) -> CellCoefficientTerm:
-        return self._scaled(-1.0)
-
-    def __mul__(self, other: Any) -> CellCoefficientTerm:
-        if not isinstance(other, (int, float)):
-            return NotImplemented
-        return self._scaled(float(other))
-
-    __rmul__ = __mul__
 
     # -- FiPy's term interface ------------------------------------------------------------
     def _checkVar(self, var: Any) -> None:
@@ -208,7 +210,7 @@ class CellCoefficientTerm(CellTerm):
         return volume * (self.transient / dt + self.implicit), volume * (self.transient_old * old / dt + self.source)
 
 
-class TwoPointTerm(FaceTerm):
+class TwoPointTerm(_ScalableTerm, FaceTerm):
     """``cells + faces`` as one FiPy term, assembled in one pass on FiPy's SciPy matrices.
 
     The term holds the two terms, not copies: coefficients written into
@@ -237,16 +239,6 @@ class TwoPointTerm(FaceTerm):
         out = TwoPointTerm(self.cells, self.faces, var=self.var, scale=factor * self.scale)
         out._pattern = self._pattern  # the same mesh and faces: the sparsity pattern is shared
         return out
-
-    def __neg__(self) -> TwoPointTerm:
-        return self._scaled(-1.0)
-
-    def __mul__(self, other: Any) -> TwoPointTerm:
-        if not isinstance(other, (int, float)):
-            return NotImplemented
-        return self._scaled(float(other))
-
-    __rmul__ = __mul__
 
     # -- FiPy's term interface ------------------------------------------------------------
     def _checkVar(self, var: Any) -> None:
