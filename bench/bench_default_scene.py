@@ -35,6 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_species import _load_average, command_line, machine_info, machine_lines, publish  # noqa: E402
 
+from fipyseg.physics import mumps  # noqa: E402
+from fipyseg.physics.flow import NavierStokes  # noqa: E402
 from fipyseg.runner import build_run, run_scene  # noqa: E402
 from fipyseg.scene import load_scene  # noqa: E402
 
@@ -64,9 +66,20 @@ def _timed_build(timings: dict[str, float], info: dict[str, str]) -> Any:
             sm.sweep = timed
         solver = run.manager.submodel("fines_transport").solver
         info["species_solver"] = f"{type(solver).__module__}.{type(solver).__name__}"
+        info["flow_solver"] = flow_solver(run)
         return run
 
     return wrapped
+
+
+def flow_solver(run: Any) -> str:
+    """Which sparse LU the run's flow uses (and, for MUMPS, the system BLAS it is linked to)."""
+    ns = next(sm for sm in run.manager.submodels if isinstance(sm, NavierStokes))
+    if not ns.use_mumps:
+        return "SciPy's SuperLU"
+    blas = Path("/usr/lib/x86_64-linux-gnu/libblas.so.3")
+    linked = f", BLAS {blas.resolve()}" if blas.exists() else ""
+    return f"MUMPS {mumps.version()} (sequential{linked})"
 
 
 def measure_once(resolution: str, keep: Path | None = None) -> dict[str, Any]:
@@ -92,6 +105,7 @@ def measure_once(resolution: str, keep: Path | None = None) -> dict[str, Any]:
         runner.build_run = original
     return {
         "species_solver": info.get("species_solver", "?"),
+        "flow_solver": info.get("flow_solver", "?"),
         "wall_s": wall,
         "cells": summary["cells"],
         "steps": summary["steps"],
@@ -174,6 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"run {i + 1}: {r['cells']} cells, {r['steps']} steps, {r['wall_s']:.0f} s", flush=True)
     results["machine"]["load_average_end"] = _load_average()
     results["machine"]["species_solver"] = results["runs"][0]["species_solver"]
+    results["machine"]["flow_solver"] = results["runs"][0]["flow_solver"]
     section = render(results)
     print(section)
     publish(args.out, SECTION_HEADING, section, args.json, results)

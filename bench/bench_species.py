@@ -537,6 +537,7 @@ def machine_lines(m: dict[str, Any]) -> list[str]:
         f"- fipyseg {m['fipyseg']}",
         f"- FiPy solver suite: `{m['fipy_solver_suite']}` (species solver: `{m.get('species_solver', '?')}`)",
         f"- BLAS: NumPy uses {m['numpy_blas']}; SciPy uses {m['scipy_blas']}",
+        *([f"- flow's sparse LU: {m['flow_solver']}"] if m.get("flow_solver") else []),
     ]
     if m.get("threadpools"):
         pools = "; ".join(f"{p['internal_api']} {p['version']} ({p['num_threads']} threads)" for p in m["threadpools"])

@@ -70,8 +70,11 @@ and ``a_N`` the normal distances of the two centres from the face line.
 - Axisymmetric: hoop stress ``-2 eta u_r / r^2`` as an implicit source; the
   shear rate includes the hoop strain u_r / r.
 - Linear solver: rows equilibrated, unknowns ordered once per mesh by
-  geometric nested dissection (:func:`nested_dissection`), SuperLU with
-  diagonal pivoting (``lu_ordering``); the factors are kept and precondition
+  geometric nested dissection (:func:`nested_dissection`) on a sparsity
+  pattern fixed per mesh (:class:`SystemPattern`), factorised by MUMPS when
+  its library is built (:mod:`fipyseg.physics.mumps`, 2-3x faster) or by
+  SuperLU with diagonal pivoting (``linear_solver``, ``lu_ordering``); the
+  factors are kept and precondition
   GMRES on the next sweeps' matrices until it needs too many iterations
   (``lu_reuse``, ``linear_tolerance``). See ``docs/flow_formulations.md`` for
   the measurements.
@@ -132,8 +135,10 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 from ..core.fields import FieldRegistry
 from ..core.registry import Param
 from ..core.submodel import Submodel
+from ..errors import SceneError
 from ..geometry.mesh import planar_cell_areas, planar_face_lengths
 from ..verification.reference import ghia_re100_u_centerline
+from . import mumps
 
 #: A set of boundary faces: a boundary name of the SiloMesh, a boolean array
 #: over all faces, or a callable ``(x_face, y_face) -> bool array`` (m).
@@ -145,9 +150,11 @@ BEVERLOO_C, BEVERLOO_K = 0.58, 1.5
 #: A face is treated as orthogonal (no correction terms) below this relative skewness.
 _ORTHOGONAL_TOL = 1e-9
 
-#: GMRES iterations with reused LU factors beyond which the next sweep factorises afresh
-#: (an iteration costs a triangular solve, about 1/25 of a factorisation at 10k cells).
-_REFACTOR_ITERATIONS = 8
+#: GMRES with reused LU factors, per factorisation: (iterations at most, iterations beyond which
+#: the next sweep factorises afresh). An iteration costs a triangular solve, about 1/25 of a
+#: SuperLU and 1/11 of a MUMPS factorisation at 10k cells: a failed attempt costs about one
+#: factorisation, a slow success a third of one.
+_REUSE_ITERATIONS = {"superlu": (30, 8), "mumps": (12, 4)}
 
 #: after a reused factorisation fails, the next sweeps factorise directly; each further failure in a
 #: row doubles how many (up to this many): a failed attempt costs about a factorisation and a half
@@ -402,6 +409,134 @@ def nested_dissection(graph: sp.spmatrix, points: np.ndarray, leaf: int = 32) ->
     return np.concatenate(order)
 
 
+def coupling_graph(mesh: Any) -> sp.csr_matrix:
+    """Cells whose unknowns may couple in the flow system: a shared vertex or a common face neighbour.
+
+    The schemes of :class:`NavierStokes` couple a cell with the cells around
+    its vertices (tangential and transpose terms) and with its face
+    neighbours' face neighbours (Rhie-Chow flux, cell gradients). Returns the
+    symmetric (cells x cells) structure, the diagonal included (values 1).
+    """
+    nc = int(mesh.numberOfCells)
+    ids = np.asarray(mesh.faceCellIDs.filled(-1))
+    fv = np.asarray(MA.filled(mesh.faceVertexIDs, -1))
+    faces = np.arange(ids.shape[1])
+    # cell-vertex incidence through the faces of each cell
+    cv = [(ids[s], fv[k]) for s in range(2) for k in range(fv.shape[0])]
+    pc = np.concatenate([c for c, _ in cv])
+    pv = np.concatenate([v for _, v in cv])
+    keep = (pc >= 0) & (pv >= 0)
+    incidence = sp.csr_matrix((np.ones(int(keep.sum())), (pc[keep], pv[keep])), shape=(nc, int(pv.max()) + 1))
+    inner = (ids[0] >= 0) & (ids[1] >= 0)
+    f = faces[inner]
+    neighbours = sp.csr_matrix(
+        (np.ones(2 * f.size), (np.r_[ids[0, f], ids[1, f]], np.r_[ids[1, f], ids[0, f]])), shape=(nc, nc)
+    ) + sp.identity(nc, format="csr")
+    graph = (incidence @ incidence.T + neighbours @ neighbours).tocsr()
+    graph.data[:] = 1.0
+    return graph
+
+
+class SystemPattern:
+    """The sparsity pattern of the coupled (u, v, p) matrix: dense 3 x 3 blocks on the cells' :func:`coupling_graph`.
+
+    The assembly drops entries that cancel to zero (SciPy's sparse sums and
+    products), so the blocks' own pattern changes from sweep to sweep by a
+    few entries. Mapped into this fixed superset (the missing entries as
+    explicit zeros), the matrix keeps one pattern per mesh: the symbolic
+    analysis of the factorisation holds from sweep to sweep, and depends on
+    the mesh only (a resumed run factorises exactly as an uninterrupted one).
+    Entries are stored in the CSC order of ``P A P^T``, ``P`` the unknown
+    order ``perm`` (None: the natural one). A block entry between cells the
+    graph does not couple (not expected) adds that pair of cells to the
+    graph; :attr:`growths` counts that.
+    """
+
+    def __init__(self, graph: sp.spmatrix, n_cells: int, perm: np.ndarray | None) -> None:
+        self.n_cells = n_cells
+        self.n = 3 * n_cells
+        self.perm = perm
+        self._inverse = np.arange(self.n)
+        if perm is not None:
+            self._inverse[perm] = np.arange(self.n)
+        self.growths = 0
+        self._build(sp.csr_matrix(graph))
+
+    def _build(self, graph: sp.csr_matrix) -> None:
+        graph = graph.copy()
+        graph.sum_duplicates()
+        graph.sort_indices()
+        graph.data[:] = 1.0
+        self.graph = graph
+        nc, n = self.n_cells, self.n
+        rows = np.repeat(np.arange(nc), np.diff(graph.indptr))
+        self._cell_keys = rows.astype(np.int64) * nc + graph.indices  # sorted: the graph's CSR order
+        keys = {
+            (i, j): self._inverse[graph.indices + j * nc].astype(np.int64) * n + self._inverse[rows + i * nc]
+            for i in range(3)
+            for j in range(3)
+        }
+        self.keys = np.sort(np.concatenate(list(keys.values())))
+        self.indices = (self.keys % n).astype(np.int32)
+        self.columns = (self.keys // n).astype(np.int32)
+        self.indptr = np.r_[0, np.cumsum(np.bincount(self.columns, minlength=n))].astype(np.int32)
+        # position in the pattern of every graph entry, for each block
+        self._place = {ij: np.searchsorted(self.keys, k) for ij, k in keys.items()}
+        # per block (i, j): its last structure (indptr, indices) and (positions, global rows)
+        self._blocks: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    @property
+    def size(self) -> int:
+        """Number of stored entries."""
+        return int(self.keys.size)
+
+    def positions(self, blocks: dict[tuple[int, int], sp.csr_matrix]) -> dict[tuple[int, int], tuple]:
+        """For each CSR block ``(i, j)`` (n_cells x n_cells): (positions of its entries, their global rows).
+
+        Kept per block while its structure holds; the graph grows first if a
+        block couples cells it does not.
+        """
+        nc = self.n_cells
+        found: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        outside = []
+        for (i, j), b in blocks.items():
+            hit = self._blocks.get((i, j))
+            if hit is not None and np.array_equal(hit[0], b.indptr) and np.array_equal(hit[1], b.indices):
+                continue
+            rows = np.repeat(np.arange(nc), np.diff(b.indptr))
+            cell_keys = rows.astype(np.int64) * nc + b.indices
+            where = np.minimum(np.searchsorted(self._cell_keys, cell_keys), self._cell_keys.size - 1)
+            inside = self._cell_keys[where] == cell_keys
+            if not inside.all():
+                outside.append(cell_keys[~inside])
+            found[(i, j)] = (b, rows, cell_keys)
+        if outside:
+            self.growths += 1
+            pairs = np.unique(np.concatenate(outside))
+            pairs = np.r_[pairs, (pairs % nc) * nc + pairs // nc]  # symmetric
+            extra = sp.csr_matrix((np.ones(pairs.size), (pairs // nc, pairs % nc)), shape=(nc, nc))
+            kept = {ij: (v[0], v[1]) for ij, v in self._blocks.items() if ij not in found}
+            self._build(self.graph + extra)
+            for ij, (indptr, indices) in kept.items():
+                b = sp.csr_matrix((np.zeros(indices.size), indices, indptr), shape=(nc, nc))
+                rows = np.repeat(np.arange(nc), np.diff(indptr))
+                found[ij] = (b, rows, rows.astype(np.int64) * nc + indices)
+        for (i, j), (b, rows, cell_keys) in found.items():
+            pos = self._place[(i, j)][np.searchsorted(self._cell_keys, cell_keys)]
+            self._blocks[(i, j)] = (b.indptr.copy(), b.indices.copy(), pos, rows + i * nc)
+        return {ij: self._blocks[ij][2:] for ij in blocks}
+
+    def matrix(self, blocks: dict[tuple[int, int], sp.csr_matrix], scale: np.ndarray) -> sp.csc_matrix:
+        """``P diag(scale) A P^T`` in this pattern, ``A`` given by its non-empty CSR blocks."""
+        where = self.positions(blocks)  # first: it may grow the pattern
+        data = np.zeros(self.size)
+        for key, (pos, rows) in where.items():
+            data[pos] = blocks[key].data * scale[rows]
+        a = sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+        a.has_sorted_indices = True
+        return a
+
+
 class NavierStokes(Submodel, name="navier_stokes"):
     """Coupled velocity-pressure solver of eqs. (1)-(2) with variable rho and eta.
 
@@ -478,11 +613,17 @@ class NavierStokes(Submodel, name="navier_stokes"):
             choices=("rhie_chow", "brezzi_pitkaranta"),
             doc="face flux correction tau (R_f - f_f.d) or tau R_f",
         ),
+        "linear_solver": Param(
+            "auto",
+            str,
+            choices=("auto", "mumps", "superlu"),
+            doc="sparse LU of the coupled system: MUMPS, SciPy's SuperLU, or MUMPS where its library is built (auto)",
+        ),
         "lu_ordering": Param(
             "nested_dissection",
             str,
             choices=("nested_dissection", "MMD_AT_PLUS_A", "COLAMD", "MMD_ATA", "NATURAL"),
-            doc="fill-reducing ordering of the sparse LU: geometric nested dissection or a SuperLU ordering",
+            doc="fill-reducing ordering: geometric nested dissection, or SuperLU's (MUMPS then chooses its own)",
         ),
         "lu_reuse": Param(
             True, bool, doc="precondition GMRES with the last LU factors, refactorise when it does not converge"
@@ -515,8 +656,16 @@ class NavierStokes(Submodel, name="navier_stokes"):
         self._lu: Any = None
         self._reuse_skip = 0  # sweeps left that factorise without trying the last factors
         self._reuse_backoff = 1  # sweeps skipped after the next failed reuse
-        self._pattern: tuple | None = None
+        self._pattern: SystemPattern | None = None
+        self._mumps: tuple[int, int, mumps.MumpsLU] | None = None  # (pattern id, its growths, factors)
         self._last_x: np.ndarray | None = None
+        solver = self.p["linear_solver"]
+        if solver == "mumps" and not mumps.available():
+            raise SceneError(
+                "flow.linear_solver",
+                f"'mumps' needs the MUMPS library ({mumps.unavailable_reason()}); allowed: auto, mumps, superlu",
+            )
+        self.use_mumps = solver == "mumps" or (solver == "auto" and mumps.available())
 
     # -- set-up -------------------------------------------------------------------------
     def setup(self, mesh: Any, fields: FieldRegistry, context: dict[str, Any]) -> None:
@@ -599,6 +748,7 @@ class NavierStokes(Submodel, name="navier_stokes"):
         form = self.p["transpose_form"]
         self.tangential = form == "tangential" or (form == "auto" and not self.orthogonal)
         self.use_vertices = self.tangential or not self.orthogonal
+        self.coupling = coupling_graph(m)  # cells that may couple in the system
         if self.use_vertices:
             self._build_vertices(m)
 
@@ -1354,49 +1504,53 @@ class NavierStokes(Submodel, name="navier_stokes"):
 
         ``blocks`` are the 3 x 3 CSR blocks of the (u, v, p) system. Rows are
         scaled by their largest entry (momentum rows scale with eta,
-        continuity rows with h^2). With ``lu_ordering = "nested_dissection"``
-        the unknowns are permuted once per mesh (:func:`nested_dissection`,
-        the three unknowns of a cell together) and SuperLU keeps that order
-        (``NATURAL``, ``SymmetricMode``, diagonal pivots unless one is 100x
-        smaller than the column's largest entry); ``MMD_AT_PLUS_A`` uses the
-        same pivoting, the other SuperLU orderings its default partial
-        pivoting. A reused factorisation is accepted when GMRES brings the
-        max-norm residual below ``linear_tolerance`` times the right-hand side
-        within 30 iterations; after more than 8 the next sweep factorises afresh.
-        After a failed reuse the next sweep factorises without trying; after k
-        failures in a row, the next 2^(k-1) sweeps (at most 32).
+        continuity rows with h^2); the matrix is put in a pattern fixed per
+        mesh (:class:`SystemPattern`). With ``lu_ordering =
+        "nested_dissection"`` the unknowns are permuted once per mesh
+        (:func:`nested_dissection` on the :func:`coupling_graph`, the three
+        unknowns of a cell together) and the factorisation keeps that order:
+        MUMPS (analysed once per pattern; threshold pivoting, row and column
+        scaling at each factorisation) or SuperLU (``NATURAL``,
+        ``SymmetricMode``, diagonal pivots unless one is 100x smaller than
+        the column's largest entry). ``MMD_AT_PLUS_A`` uses the same
+        pivoting, the other SuperLU orderings its default partial pivoting;
+        with these, MUMPS chooses its own ordering. A reused factorisation is
+        accepted when GMRES brings the max-norm residual below
+        ``linear_tolerance`` times the right-hand side within 30 iterations
+        (MUMPS: 12); after more than 8 (MUMPS: 4) the next sweep factorises
+        afresh. After a failed
+        reuse the next sweep factorises without trying; after k failures in a
+        row, the next 2^(k-1) sweeps (at most 32).
         """
         import time
 
         nc = self.n_cells
         ordering = self.p["lu_ordering"]
-        rows, cols, vals = [], [], []
+        csr: dict[tuple[int, int], sp.csr_matrix] = {}
         rowmax = np.zeros(3 * nc)
         for i in range(3):
             for j in range(3):
                 b = sp.csr_matrix(blocks[i][j])
                 if b.nnz == 0:
                     continue
+                csr[(i, j)] = b
                 counts = np.diff(b.indptr)
-                r = np.repeat(np.arange(nc), counts)
-                rows.append(r + i * nc)
-                cols.append(b.indices + j * nc)
-                vals.append(b.data)
                 filled = counts > 0
                 np.maximum.at(
                     rowmax, i * nc + np.flatnonzero(filled), np.maximum.reduceat(np.abs(b.data), b.indptr[:-1][filled])
                 )
         scale = 1.0 / np.maximum(rowmax, 1e-300)
-        row, col, val = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-        val = val * scale[row]
         b_vec = scale * rhs
         perm = None
         if ordering == "nested_dissection":
             if self._ordering is None or self._ordering.size != 3 * nc:
-                self._ordering = self._unknown_ordering(row, col)
+                cells = nested_dissection(self.coupling, self.xc)
+                self._ordering = (cells[:, None] + nc * np.arange(3)[None, :]).ravel()
             perm = self._ordering
             b_vec = b_vec[perm]
-        a = self._csc(row, col, val, perm)
+        if self._pattern is None or self._pattern.perm is not perm:
+            self._pattern = SystemPattern(self.coupling, nc, perm)
+        a = self._pattern.matrix(csr, scale)
         x = None
         self.last_linear_iterations = 0
         self.last_lu_time = 0.0
@@ -1412,15 +1566,10 @@ class NavierStokes(Submodel, name="navier_stokes"):
                     self._reuse_backoff = 1
         if x is None:
             start = time.perf_counter()
-            if ordering in ("nested_dissection", "MMD_AT_PLUS_A"):
-                spec = "NATURAL" if ordering == "nested_dissection" else ordering
-                lu = spla.splu(a, permc_spec=spec, diag_pivot_thresh=0.01, options={"SymmetricMode": True})
-            else:
-                lu = spla.splu(a, permc_spec=ordering)
-            self.last_lu_time = time.perf_counter() - start
+            self._lu = self._factorise(a, ordering)
             self.factorisations += 1
-            self._lu = lu
-            x = lu.solve(b_vec)
+            self.last_lu_time = time.perf_counter() - start
+            x = self._lu.solve(b_vec)
         self._last_x = x
         if perm is not None:
             out = np.empty_like(x)
@@ -1428,35 +1577,21 @@ class NavierStokes(Submodel, name="navier_stokes"):
             x = out
         return x
 
-    def _csc(self, row: np.ndarray, col: np.ndarray, val: np.ndarray, perm: np.ndarray | None) -> sp.csc_matrix:
-        """The CSC matrix ``P A P^T`` of the (duplicate-free) triplets of A, for the unknown order ``perm``.
-
-        The index structure is built once and kept while the pattern of the
-        triplets holds (the usual case from sweep to sweep): then a sweep only
-        gathers the values.
-        """
-        n = 3 * self.n_cells
-        pattern = self._pattern
-        same = (
-            pattern is not None
-            and pattern[5] is perm
-            and np.array_equal(pattern[0], row)
-            and np.array_equal(pattern[1], col)
-        )
-        if not same:
-            r, c = row, col
-            if perm is not None:
-                inverse = np.empty_like(perm)
-                inverse[perm] = np.arange(perm.size)
-                r, c = inverse[row], inverse[col]
-            template = sp.csc_matrix((np.arange(1.0, row.size + 1.0), (r, c)), shape=(n, n))
-            template.sort_indices()
-            position = template.data.astype(np.int64) - 1  # triplet index of every stored entry
-            pattern = (row.copy(), col.copy(), position, template.indices, template.indptr, perm)
-            self._pattern = pattern
-        a = sp.csc_matrix((val[pattern[2]], pattern[3], pattern[4]), shape=(n, n))
-        a.has_sorted_indices = True
-        return a
+    def _factorise(self, a: sp.csc_matrix, ordering: str) -> Any:
+        """LU factors of ``a`` (in :attr:`_pattern`), with a ``solve(b)`` method and a ``shape``."""
+        if self.use_mumps:
+            pattern = self._pattern
+            stamp = (id(pattern), pattern.growths)
+            if self._mumps is None or self._mumps[:2] != stamp:
+                if self._mumps is not None:
+                    self._mumps[2].close()
+                order = np.arange(pattern.n) if pattern.perm is not None else None
+                self._mumps = (*stamp, mumps.MumpsLU(pattern.n, pattern.indices, pattern.columns, order))
+            return self._mumps[2].factor(a.data)
+        if ordering in ("nested_dissection", "MMD_AT_PLUS_A"):
+            spec = "NATURAL" if ordering == "nested_dissection" else ordering
+            return spla.splu(a, permc_spec=spec, diag_pivot_thresh=0.01, options={"SymmetricMode": True})
+        return spla.splu(a, permc_spec=ordering)
 
     def _reuse_solve(self, a: sp.csc_matrix, b: np.ndarray) -> np.ndarray | None:
         """GMRES on ``a x = b`` preconditioned by the stored LU factors; None if it does not converge.
@@ -1480,6 +1615,7 @@ class NavierStokes(Submodel, name="navier_stokes"):
             self.last_linear_iterations = 1
             return x0
         count = [0]
+        most, slow = _REUSE_ITERATIONS["mumps" if self.use_mumps else "superlu"]
 
         def callback(_: Any) -> None:
             count[0] += 1
@@ -1491,7 +1627,7 @@ class NavierStokes(Submodel, name="navier_stokes"):
             x0=x0,
             rtol=0.1 * tol,
             atol=0.0,
-            restart=30,
+            restart=most,
             maxiter=1,
             M=precond,
             callback=callback,
@@ -1500,16 +1636,9 @@ class NavierStokes(Submodel, name="navier_stokes"):
         self.last_linear_iterations = 1 + count[0]
         if not np.all(np.isfinite(x)) or float(np.abs(a @ x - b).max()) > tol * b_max:
             return None
-        if self.last_linear_iterations > _REFACTOR_ITERATIONS:
+        if self.last_linear_iterations > slow:
             self._lu = None  # converged, but slowly: factorise afresh at the next sweep
         return x
-
-    def _unknown_ordering(self, row: np.ndarray, col: np.ndarray) -> np.ndarray:
-        """Permutation of the unknowns: cells in nested-dissection order, (u, v, p) of a cell together."""
-        nc = self.n_cells
-        graph = _sparse(row % nc, col % nc, np.ones(row.size), (nc, nc))
-        cells = nested_dissection(graph + graph.T, self.xc)
-        return (cells[:, None] + nc * np.arange(3)[None, :]).ravel()
 
     # -- time stepping ------------------------------------------------------------------
     def begin_step(self, t: float, dt: float) -> None:
