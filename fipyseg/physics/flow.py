@@ -497,7 +497,7 @@ class SystemPattern:
         block couples cells it does not.
         """
         nc = self.n_cells
-        found: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        found: dict[tuple[int, int], tuple[sp.csr_matrix, np.ndarray, np.ndarray]] = {}  # block, rows, cell keys
         outside = []
         for (i, j), b in blocks.items():
             hit = self._blocks.get((i, j))
@@ -657,7 +657,7 @@ class NavierStokes(Submodel, name="navier_stokes"):
         self._reuse_skip = 0  # sweeps left that factorise without trying the last factors
         self._reuse_backoff = 1  # sweeps skipped after the next failed reuse
         self._pattern: SystemPattern | None = None
-        self._mumps: tuple[int, int, mumps.MumpsLU] | None = None  # (pattern id, its growths, factors)
+        self._mumps: tuple[SystemPattern, int, mumps.MumpsLU] | None = None  # (pattern, its growths, factors)
         self._last_x: np.ndarray | None = None
         solver = self.p["linear_solver"]
         if solver == "mumps" and not mumps.available():
@@ -1518,9 +1518,9 @@ class NavierStokes(Submodel, name="navier_stokes"):
         accepted when GMRES brings the max-norm residual below
         ``linear_tolerance`` times the right-hand side within 30 iterations
         (MUMPS: 12); after more than 8 (MUMPS: 4) the next sweep factorises
-        afresh. After a failed
-        reuse the next sweep factorises without trying; after k failures in a
-        row, the next 2^(k-1) sweeps (at most 32).
+        afresh. After a failed reuse the next sweep factorises without
+        trying; after k failures in a row, the next 2^(k-1) sweeps (at most
+        32).
         """
         import time
 
@@ -1580,14 +1580,14 @@ class NavierStokes(Submodel, name="navier_stokes"):
     def _factorise(self, a: sp.csc_matrix, ordering: str) -> Any:
         """LU factors of ``a`` (in :attr:`_pattern`), with a ``solve(b)`` method and a ``shape``."""
         if self.use_mumps:
-            pattern = self._pattern
-            stamp = (id(pattern), pattern.growths)
-            if self._mumps is None or self._mumps[:2] != stamp:
-                if self._mumps is not None:
-                    self._mumps[2].close()
+            pattern, held = self._pattern, self._mumps
+            if held is None or held[0] is not pattern or held[1] != pattern.growths:
+                if held is not None:
+                    held[2].close()
                 order = np.arange(pattern.n) if pattern.perm is not None else None
-                self._mumps = (*stamp, mumps.MumpsLU(pattern.n, pattern.indices, pattern.columns, order))
-            return self._mumps[2].factor(a.data)
+                lu = mumps.MumpsLU(pattern.n, pattern.indices, pattern.columns, order)
+                self._mumps = held = (pattern, pattern.growths, lu)
+            return held[2].factor(a.data)
         if ordering in ("nested_dissection", "MMD_AT_PLUS_A"):
             spec = "NATURAL" if ordering == "nested_dissection" else ordering
             return spla.splu(a, permc_spec=spec, diag_pivot_thresh=0.01, options={"SymmetricMode": True})
