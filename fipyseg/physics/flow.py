@@ -426,12 +426,11 @@ def coupling_graph(mesh: Any) -> sp.csr_matrix:
     pc = np.concatenate([c for c, _ in cv])
     pv = np.concatenate([v for _, v in cv])
     keep = (pc >= 0) & (pv >= 0)
-    incidence = sp.csr_matrix((np.ones(int(keep.sum())), (pc[keep], pv[keep])), shape=(nc, int(pv.max()) + 1))
+    incidence = _sparse(pc[keep], pv[keep], np.ones(int(keep.sum())), (nc, int(pv.max()) + 1))
     inner = (ids[0] >= 0) & (ids[1] >= 0)
     f = faces[inner]
-    neighbours = sp.csr_matrix(
-        (np.ones(2 * f.size), (np.r_[ids[0, f], ids[1, f]], np.r_[ids[1, f], ids[0, f]])), shape=(nc, nc)
-    ) + sp.identity(nc, format="csr")
+    pairs = _sparse(np.r_[ids[0, f], ids[1, f]], np.r_[ids[1, f], ids[0, f]], np.ones(2 * f.size), (nc, nc))
+    neighbours = pairs + sp.identity(nc, format="csr")
     graph = (incidence @ incidence.T + neighbours @ neighbours).tocsr()
     graph.data[:] = 1.0
     return graph
@@ -514,7 +513,7 @@ class SystemPattern:
             self.growths += 1
             pairs = np.unique(np.concatenate(outside))
             pairs = np.r_[pairs, (pairs % nc) * nc + pairs // nc]  # symmetric
-            extra = sp.csr_matrix((np.ones(pairs.size), (pairs // nc, pairs % nc)), shape=(nc, nc))
+            extra = _sparse(pairs // nc, pairs % nc, np.ones(pairs.size), (nc, nc))
             kept = {ij: (v[0], v[1]) for ij, v in self._blocks.items() if ij not in found}
             self._build(self.graph + extra)
             for ij, (indptr, indices) in kept.items():
