@@ -18,7 +18,7 @@ SCENE ?= short-funnel-r4.3-w0.20
 RESOLUTION ?= default
 # Computed once per make invocation, so an earlier run is never overwritten.
 TIMESTAMP := $(shell date +%Y%m%d-%H%M%S)
-OUT ?= results/$(basename $(notdir $(SCENE)))-$(TIMESTAMP)
+OUT ?= results/$(patsubst %.toml,%,$(notdir $(SCENE)))-$(TIMESTAMP)
 PYTEST_ARGS ?=
 
 STAMP := $(VENV)/.installed
