@@ -420,15 +420,13 @@ def coupling_graph(mesh: Any) -> sp.csr_matrix:
     nc = int(mesh.numberOfCells)
     ids = np.asarray(mesh.faceCellIDs.filled(-1))
     fv = np.asarray(MA.filled(mesh.faceVertexIDs, -1))
-    faces = np.arange(ids.shape[1])
     # cell-vertex incidence through the faces of each cell
     cv = [(ids[s], fv[k]) for s in range(2) for k in range(fv.shape[0])]
     pc = np.concatenate([c for c, _ in cv])
     pv = np.concatenate([v for _, v in cv])
     keep = (pc >= 0) & (pv >= 0)
     incidence = _sparse(pc[keep], pv[keep], np.ones(int(keep.sum())), (nc, int(pv.max()) + 1))
-    inner = (ids[0] >= 0) & (ids[1] >= 0)
-    f = faces[inner]
+    f = np.flatnonzero((ids[0] >= 0) & (ids[1] >= 0))  # interior faces
     pairs = _sparse(np.r_[ids[0, f], ids[1, f]], np.r_[ids[1, f], ids[0, f]], np.ones(2 * f.size), (nc, nc))
     neighbours = pairs + sp.identity(nc, format="csr")
     graph = (incidence @ incidence.T + neighbours @ neighbours).tocsr()
@@ -496,32 +494,29 @@ class SystemPattern:
         block couples cells it does not.
         """
         nc = self.n_cells
-        found: dict[tuple[int, int], tuple[sp.csr_matrix, np.ndarray, np.ndarray]] = {}  # block, rows, cell keys
-        outside = []
-        for (i, j), b in blocks.items():
-            hit = self._blocks.get((i, j))
-            if hit is not None and np.array_equal(hit[0], b.indptr) and np.array_equal(hit[1], b.indices):
-                continue
+
+        def cell_keys(b: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
             rows = np.repeat(np.arange(nc), np.diff(b.indptr))
-            cell_keys = rows.astype(np.int64) * nc + b.indices
-            where = np.minimum(np.searchsorted(self._cell_keys, cell_keys), self._cell_keys.size - 1)
-            inside = self._cell_keys[where] == cell_keys
-            if not inside.all():
-                outside.append(cell_keys[~inside])
-            found[(i, j)] = (b, rows, cell_keys)
-        if outside:
+            return rows, rows.astype(np.int64) * nc + b.indices
+
+        def holds(ij: tuple[int, int], b: sp.csr_matrix) -> bool:
+            hit = self._blocks.get(ij)
+            return hit is not None and np.array_equal(hit[0], b.indptr) and np.array_equal(hit[1], b.indices)
+
+        located = {ij: cell_keys(b) for ij, b in blocks.items() if not holds(ij, b)}
+        outside = []
+        for _, keys in located.values():
+            where = np.minimum(np.searchsorted(self._cell_keys, keys), self._cell_keys.size - 1)
+            outside.append(keys[self._cell_keys[where] != keys])
+        pairs = np.unique(np.concatenate(outside)) if outside else np.zeros(0, dtype=np.int64)
+        if pairs.size:
             self.growths += 1
-            pairs = np.unique(np.concatenate(outside))
             pairs = np.r_[pairs, (pairs % nc) * nc + pairs // nc]  # symmetric
-            extra = _sparse(pairs // nc, pairs % nc, np.ones(pairs.size), (nc, nc))
-            kept = {ij: (v[0], v[1]) for ij, v in self._blocks.items() if ij not in found}
-            self._build(self.graph + extra)
-            for ij, (indptr, indices) in kept.items():
-                b = sp.csr_matrix((np.zeros(indices.size), indices, indptr), shape=(nc, nc))
-                rows = np.repeat(np.arange(nc), np.diff(indptr))
-                found[ij] = (b, rows, rows.astype(np.int64) * nc + indices)
-        for (i, j), (b, rows, cell_keys) in found.items():
-            pos = self._place[(i, j)][np.searchsorted(self._cell_keys, cell_keys)]
+            self._build(self.graph + _sparse(pairs // nc, pairs % nc, np.ones(pairs.size), (nc, nc)))
+            located = {ij: cell_keys(b) for ij, b in blocks.items()}  # the build emptied the cache
+        for (i, j), (rows, keys) in located.items():
+            pos = self._place[(i, j)][np.searchsorted(self._cell_keys, keys)]
+            b = blocks[(i, j)]
             self._blocks[(i, j)] = (b.indptr.copy(), b.indices.copy(), pos, rows + i * nc)
         return {ij: self._blocks[ij][2:] for ij in blocks}
 
