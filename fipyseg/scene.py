@@ -43,7 +43,7 @@ from .errors import SceneError
 from .geometry import ColumnGeometry, DiskGeometry, HopperSectorGeometry, RectangleGeometry, SiloGeometry
 from .geometry.presets import RESOLUTIONS, preset_info
 from .physics import DiffusionModel, KLaw, Mixture, PercolationModel
-from .silo import DISCHARGE_SCHEMA, discharge_presets
+from .silo import DISCHARGE_SCHEMA, MAP_FRACTIONS, check_map_fractions, discharge_presets
 
 GEOMETRY_KINDS: dict[str, type] = {
     "silo": SiloGeometry,
@@ -379,10 +379,17 @@ def is_discharge(resolved: dict[str, Any], geometry: Any) -> bool:
 
 def _check_discharge(data: dict[str, Any]) -> dict[str, Any]:
     sec = _section(data, "discharge")
-    unknown = sorted(set(sec) - set(DISCHARGE_SCHEMA))
+    allowed = [*DISCHARGE_SCHEMA, "map_fractions"]
+    unknown = sorted(set(sec) - set(allowed))
     if unknown:
-        raise SceneError(f"discharge.{unknown[0]}", f"unknown key (allowed: {', '.join(DISCHARGE_SCHEMA)})")
-    return {k: (p.check(f"discharge.{k}", sec[k]) if k in sec else p.default) for k, p in DISCHARGE_SCHEMA.items()}
+        raise SceneError(f"discharge.{unknown[0]}", f"unknown key (allowed: {', '.join(allowed)})")
+    out = {k: (p.check(f"discharge.{k}", sec[k]) if k in sec else p.default) for k, p in DISCHARGE_SCHEMA.items()}
+    stop = out["stop_fraction"]
+    if "map_fractions" in sec:
+        out["map_fractions"] = check_map_fractions("discharge.map_fractions", sec["map_fractions"], stop)
+    else:  # the default maps the run reaches
+        out["map_fractions"] = [f for f in MAP_FRACTIONS if f <= stop]
+    return out
 
 
 def _geometry_table(data: dict[str, Any], geometry: Any) -> dict[str, Any]:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from .core.registry import Param
+from .errors import SceneError
 from .geometry.presets import preset_info
 
 #: Table 1 of the paper: (d_fine, d_coarse) in m and the bulk density (kg/m^3)
@@ -152,8 +153,39 @@ DISCHARGE_SCHEMA: dict[str, Param] = {
     "stop_fraction": Param(0.95, float, 0.0, 1.0, open_low=True, doc="stop once this fraction has left"),
     "regime_fraction": Param(0.25, float, 0.0, 1.0, open_low=True, doc="fraction at which the regime is measured"),
 }
-#: fractions discharged at which the omega and shear-rate maps are drawn
+#: fractions discharged at which the omega, shear-rate and speed maps are drawn by default
 MAP_FRACTIONS = (0.0, 0.25, 0.5, 0.75)
+#: at most this many map fractions (each one is 3 figures and a snapshot in the checkpoints)
+MAX_MAP_FRACTIONS = 20
+#: the snapshot behind ``wall_fines_ratio_25``, taken whatever maps are drawn
+WALL_RATIO_FRACTION = 0.25
+
+
+def map_label(fraction: float) -> str:
+    """The percentage in a map's file name: ``25`` for 0.25, ``12.5`` for 0.125, ``00`` for 0."""
+    percent = round(100.0 * fraction, 6)
+    return f"{int(percent):02d}" if percent == int(percent) else f"{percent:g}"
+
+
+def check_map_fractions(field: str, value: Any, stop_fraction: float) -> list[float]:
+    """``discharge.map_fractions``: distinct fractions in [0, stop_fraction], sorted; SceneError otherwise."""
+    ok = isinstance(value, (list, tuple)) and 0 < len(value) <= MAX_MAP_FRACTIONS
+    ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0 for v in value)
+    if not ok:
+        raise SceneError(
+            field,
+            f"must be a list of 1 to {MAX_MAP_FRACTIONS} fractions discharged in [0, 1], got {value!r}",
+        )
+    fractions = sorted(float(v) for v in value)
+    if fractions[-1] > stop_fraction:
+        raise SceneError(
+            field,
+            f"{fractions[-1]:g} is never reached: the run stops at discharge.stop_fraction = {stop_fraction:g}",
+        )
+    labels = [map_label(f) for f in fractions]
+    if len(set(labels)) < len(labels):
+        raise SceneError(field, f"must be distinct fractions, got {value!r}")
+    return fractions
 
 
 def discharge_observers(scene: Any, submodels: list[Any], omega0: float) -> dict[str, Any]:
@@ -210,7 +242,7 @@ def discharge_observers(scene: Any, submodels: list[Any], omega0: float) -> dict
         "outlet": sampler,
         "regime": regime,
         "surface": surface,
-        "snapshots": FractionSnapshots(sampler, grab, MAP_FRACTIONS),
+        "snapshots": FractionSnapshots(sampler, grab, sorted({*cfg["map_fractions"], WALL_RATIO_FRACTION})),
         "stop": DischargeStop(sampler, cfg["stop_fraction"]),
     }
 
@@ -220,7 +252,6 @@ def discharge_time_estimate(scene: Any) -> float:
 
     Raises :class:`~fipyseg.errors.SceneError` when the outlet is closed.
     """
-    from .errors import SceneError
     from .physics.flow import beverloo_flow_rate
 
     flow, geo = scene.data["flow"], scene.geometry
@@ -277,7 +308,7 @@ def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
         "outlet": summary_of_samples(rows),
         "wall_fines_ratio_25": None,
     }
-    snap = snaps.taken.get("0.25")  # the map snapshot at 25 % discharged
+    snap = snaps.taken.get(f"{WALL_RATIO_FRACTION:g}")  # the snapshot at 25 % discharged
     if snap is not None and "omega" in snap:
         mesh = run.manager.mesh
         wall = np.zeros(mesh.mesh.numberOfCells, dtype=bool)
@@ -292,8 +323,11 @@ def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
         figs.mkdir(exist_ok=True)
         x, y = sample_midpoints(rows)
         plot_outlet_curve(x, y, figs / "outlet.png", title=f"{run.scene.name}: fines at the outlet")
+        drawn = {f"{f:g}" for f in run.scene.data["discharge"]["map_fractions"]}
         for key, snap in snaps.taken.items():
-            label = f"{float(key):.0%}"
+            if key not in drawn:
+                continue
+            label = f"{round(100.0 * float(key), 6):g}%"
             phi = np.asarray(snap["phi"])
             u_out = run.manager.submodel("navier_stokes").outlet_discharge().velocity
             speed = np.log10(np.maximum(np.asarray(snap["speed"]) / u_out, 1e-4))
@@ -309,7 +343,7 @@ def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
                 plot_cell_field(
                     run.manager.mesh,
                     values,
-                    figs / f"{name}_{int(round(100 * float(key))):02d}.png",
+                    figs / f"{name}_{map_label(float(key))}.png",
                     unit,
                     title=f"{run.scene.name}: {label} discharged (t = {snap['t']:.3g} s)",
                     interface=phi,

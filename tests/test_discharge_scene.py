@@ -42,6 +42,12 @@ def mass(tmp_path_factory):
     return _run(tmp_path_factory, "short-mass-r4.3-w0.20")
 
 
+def _scene_toml(out) -> dict:
+    import tomllib
+
+    return tomllib.loads((out / "scene.toml").read_text())
+
+
 def _outlet(out):
     with open(out / "outlet.csv", newline="") as fh:
         reader = csv.DictReader(fh)
@@ -206,8 +212,40 @@ def test_discharge_scene_checks(capsys):
         load_scene("sheared-column", ["discharge.samples=3"], "coarse")
     with pytest.raises(SceneError, match="energy.model"):
         load_scene("short-funnel-r4.3-w0.20", ["rheology.model=none"], "coarse")
+    for maps, why in (
+        ("[0.97]", "never reached"),
+        ("[]", "list of 1 to 20"),
+        ("0.3", "list of 1 to 20"),
+        ("[0.5, -0.1]", "in \\[0, 1\\]"),
+        ("[0.1, 0.1]", "distinct"),
+    ):
+        with pytest.raises(SceneError, match=f"discharge.map_fractions: .*{why}"):
+            load_scene("short-funnel-r4.3-w0.20", [f"discharge.map_fractions={maps}"], "coarse")
+    # the default maps are those the run reaches
+    short = load_scene("short-funnel-r4.3-w0.20", ["discharge.stop_fraction=0.3"], "coarse")
+    assert short.data["discharge"]["map_fractions"] == [0.0, 0.25]
+    args = ["run", "short-funnel-r4.3-w0.20", "--out", "/nonexistent/x", "--set", "discharge.map_fractions=[2]"]
+    assert main([*args, "--no-progress"]) == 2
+    assert "discharge.map_fractions" in capsys.readouterr().err
     assert main(["run", "short-funnel", "--out", "/nonexistent/x", "--no-progress"]) == 2
     assert "short-funnel-r4.3-w0.20" in capsys.readouterr().err
+
+
+def test_maps_are_drawn_at_the_chosen_fractions(tmp_path_factory):
+    out, s = _run(
+        tmp_path_factory,
+        "short-mass-r4.3-w0.20",
+        "discharge.stop_fraction=0.06",
+        "discharge.map_fractions=[0.05, 0.025]",
+        "output.fields=false",
+    )
+    figures = {p.name for p in (out / "figures").iterdir()}
+    for name in ("omega", "shear_rate", "speed"):
+        assert {f"{name}_2.5.png", f"{name}_05.png"} <= figures
+    assert not any(f.endswith(("_00.png", "_25.png")) for f in figures)
+    # the 25 % snapshot behind the wall ratio is taken whatever maps are drawn: not reached here
+    assert s["wall_fines_ratio_25"] is None
+    assert _scene_toml(out)["discharge"]["map_fractions"] == [0.025, 0.05]
 
 
 def test_axisymmetric_discharge_takes_55_ml_samples(tmp_path_factory):
