@@ -182,8 +182,8 @@ def check_map_fractions(field: str, value: Any, stop_fraction: float) -> list[fl
             field,
             f"{fractions[-1]:g} is never reached: the run stops at discharge.stop_fraction = {stop_fraction:g}",
         )
-    labels = [map_label(f) for f in fractions]
-    if len(set(labels)) < len(labels):
+    # distinct file names, and distinct snapshot keys (FractionSnapshots keys by f"{f:g}")
+    if len({map_label(f) for f in fractions}) < len(fractions) or len({f"{f:g}" for f in fractions}) < len(fractions):
         raise SceneError(field, f"must be distinct fractions, got {value!r}")
     return fractions
 
