@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -36,3 +37,28 @@ def test_custom_k_law_example_registers_and_runs():
     # exact: S = q t / H reaches 0.95 at 0.95 H / q; on 40 cells the smeared fronts
     # arrive late by 14 % (refinement study: +9 % at 50 cells, +2.5 % at 100)
     assert times["constant"] == pytest.approx(0.95 * 0.05 / (3.9 * 2.24e-3 * (1 - 0.521 / 2.24) * 10), rel=0.2)
+
+
+def test_outlet_curves_example_compares_runs_sample_by_sample(tmp_path, capsys):
+    import json
+
+    ex = _load("outlet_curves")
+    curves = {"a": [1.4, 1.1, 0.8, 1.2], "b": [1.3, 1.2, 0.5]}  # b stopped after three samples
+    for name, ys in curves.items():
+        run = tmp_path / name
+        run.mkdir()
+        lines = ["sample,mass_discharged,fines_fraction,normalized_fines"]
+        lines += [f"{i + 1},{(i + 1) / 4},{0.2 * y},{y}" for i, y in enumerate(ys)]
+        (run / "outlet.csv").write_text("\n".join(lines) + "\n")
+        summary = {"cells": 10, "fraction_discharged": len(ys) / 4, "stop_reason": "x", "stagnant_fraction_25": 0.5}
+        (run / "summary.json").write_text(json.dumps(summary))
+    out = tmp_path / "curves.png"
+    rows = ex.main([f"{tmp_path / 'a'}=ref", str(tmp_path / "b"), "--out", str(out)])
+    assert out.stat().st_size > 1000
+    assert rows[0]["max_difference"] is None and rows[0]["label"] == "ref"
+    assert rows[1]["label"] == "b" and rows[1]["compared_samples"] == 3
+    assert rows[1]["max_difference"] == pytest.approx(0.3)
+    np.testing.assert_allclose(rows[1]["x"], [0.125, 0.375, 0.625])  # sample midpoints
+    assert "0.300" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="no outlet.csv"):
+        ex.main([str(tmp_path), "--out", str(out)])
