@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from fipyseg.discharge import read_outlet, sample_midpoints
+from fipyseg.output import OutletCurve, plot_outlet_curves
 
 
 def _parse(spec: str) -> tuple[Path, str]:
@@ -67,24 +68,8 @@ def compare_runs(runs: Sequence[tuple[Path, str]]) -> list[dict[str, Any]]:
 
 def plot(rows: Sequence[dict[str, Any]], out: Path, title: str) -> Path:
     """The curves of ``rows`` (normalised fines against mass discharged at the sample midpoints) as PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.axhline(1.0, color="0.6", lw=0.8)
-    for r in rows:
-        ax.plot(r["x"], r["y"], "o-", ms=4, label=f"{r['label']} ({r['cells']} cells)")
-    ax.set_xlabel("mass discharged (-)")
-    ax.set_ylabel("fines fraction / omega0 (-)")
-    ax.set_xlim(0.0, 1.0)
-    ax.set_title(title)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    curves = [OutletCurve(f"{r['label']} ({r['cells']} cells)", r["x"], r["y"], "o-", 4.0) for r in rows]
+    return plot_outlet_curves(curves, out, title)
 
 
 def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -361,6 +362,24 @@ def plot_outlet_curve(
 
     ``references``: other curves (label -> (x, y)), e.g. experiments or DEM.
     """
+    curves = [OutletCurve("fipyseg", mass_discharged, normalized_fines)]
+    curves += [OutletCurve(label, x, y, "s--", 4.0) for label, (x, y) in (references or {}).items()]
+    return plot_outlet_curves(curves, path, title)
+
+
+@dataclass
+class OutletCurve:
+    """One curve of :func:`plot_outlet_curves`: normalised fines (-) against mass discharged (-)."""
+
+    label: str
+    mass_discharged: np.ndarray
+    normalized_fines: np.ndarray
+    fmt: str = "o-"
+    markersize: float | None = None
+
+
+def plot_outlet_curves(curves: Sequence[OutletCurve], path: Path, title: str = "") -> Path:
+    """Several outlet curves (normalised fines against the fraction discharged) in one PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -368,9 +387,8 @@ def plot_outlet_curve(
 
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.axhline(1.0, color="0.6", lw=0.8)
-    ax.plot(mass_discharged, normalized_fines, "o-", label="fipyseg")
-    for label, (x, y) in (references or {}).items():
-        ax.plot(x, y, "s--", ms=4, label=label)
+    for c in curves:
+        ax.plot(c.mass_discharged, c.normalized_fines, c.fmt, ms=c.markersize, label=c.label)
     ax.set_xlabel("mass discharged (-)")
     ax.set_ylabel("fines fraction / omega0 (-)")
     ax.set_xlim(0.0, 1.0)
