@@ -83,9 +83,10 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     print(f"{'run':<12} {'cells':>7} {'discharged':>10} {'stagnant':>8} {'max |diff|':>10}  stop")
     for r in rows:
         diff = "reference" if r["max_difference"] is None else f"{r['max_difference']:.3f}"
+        stagnant = "-" if r["stagnant_fraction_25"] is None else f"{r['stagnant_fraction_25']:.3f}"  # before 25 %
         print(
             f"{r['label']:<12} {r['cells']:>7} {r['fraction_discharged']:>10.3f} "
-            f"{r['stagnant_fraction_25']:>8.3f} {diff:>10}  {r['stop_reason']}"
+            f"{stagnant:>8} {diff:>10}  {r['stop_reason']}"
         )
         print("  " + " ".join(f"{v:.2f}" for v in r["y"]))
     print(f"plot: {plot(rows, args.out, args.title)}")

@@ -43,22 +43,26 @@ def test_outlet_curves_example_compares_runs_sample_by_sample(tmp_path, capsys):
     import json
 
     ex = _load("outlet_curves")
-    curves = {"a": [1.4, 1.1, 0.8, 1.2], "b": [1.3, 1.2, 0.5]}  # b stopped after three samples
+    # b stopped after three samples, c after one (before 25 %: no stagnant share)
+    curves = {"a": [1.4, 1.1, 0.8, 1.2], "b": [1.3, 1.2, 0.5], "c": [1.0]}
     for name, ys in curves.items():
         run = tmp_path / name
         run.mkdir()
         lines = ["sample,mass_discharged,fines_fraction,normalized_fines"]
         lines += [f"{i + 1},{(i + 1) / 4},{0.2 * y},{y}" for i, y in enumerate(ys)]
         (run / "outlet.csv").write_text("\n".join(lines) + "\n")
-        summary = {"cells": 10, "fraction_discharged": len(ys) / 4, "stop_reason": "x", "stagnant_fraction_25": 0.5}
+        stagnant = 0.5 if len(ys) > 1 else None  # None: a run that stopped before 25 % discharged
+        summary = {"cells": 10, "fraction_discharged": len(ys) / 4, "stop_reason": "x"}
+        summary["stagnant_fraction_25"] = stagnant
         (run / "summary.json").write_text(json.dumps(summary))
     out = tmp_path / "curves.png"
-    rows = ex.main([f"{tmp_path / 'a'}=ref", str(tmp_path / "b"), "--out", str(out)])
+    rows = ex.main([f"{tmp_path / 'a'}=ref", str(tmp_path / "b"), str(tmp_path / "c"), "--out", str(out)])
     assert out.stat().st_size > 1000
     assert rows[0]["max_difference"] is None and rows[0]["label"] == "ref"
     assert rows[1]["label"] == "b" and rows[1]["compared_samples"] == 3
     assert rows[1]["max_difference"] == pytest.approx(0.3)
     np.testing.assert_allclose(rows[1]["x"], [0.125, 0.375, 0.625])  # sample midpoints
+    assert rows[2]["compared_samples"] == 1 and rows[2]["max_difference"] == pytest.approx(0.4)
     assert "0.300" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="no outlet.csv"):
         ex.main([str(tmp_path), "--out", str(out)])
