@@ -442,10 +442,15 @@ class FractionSnapshots(Observer):
         #: fraction (as text) -> {"t": s, "fraction": -, field: list of cell values}
         self.taken: dict[str, dict[str, Any]] = {}
 
+    @staticmethod
+    def key(fraction: float) -> str:
+        """The key of the snapshot at ``fraction`` in :attr:`taken` (``"0.25"``)."""
+        return f"{fraction:g}"
+
     def _take(self, run: SweepManager) -> None:
         done = self.sampler.fraction_discharged
         for f in self.fractions:
-            key = f"{f:g}"
+            key = self.key(f)
             if key not in self.taken and done >= f:
                 snap: dict[str, Any] = {"t": float(run.t), "fraction": float(done)}
                 snap.update({k: np.asarray(v, dtype=float).tolist() for k, v in self.grab().items()})

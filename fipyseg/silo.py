@@ -182,8 +182,11 @@ def check_map_fractions(field: str, value: Any, stop_fraction: float) -> list[fl
             field,
             f"{fractions[-1]:g} is never reached: the run stops at discharge.stop_fraction = {stop_fraction:g}",
         )
-    # distinct file names, and distinct snapshot keys (FractionSnapshots keys by f"{f:g}")
-    if len({map_label(f) for f in fractions}) < len(fractions) or len({f"{f:g}" for f in fractions}) < len(fractions):
+    from .discharge import FractionSnapshots
+
+    # distinct file names and distinct snapshot keys
+    n = len(fractions)
+    if len({map_label(f) for f in fractions}) < n or len({FractionSnapshots.key(f) for f in fractions}) < n:
         raise SceneError(field, f"must be distinct fractions, got {value!r}")
     return fractions
 
@@ -308,7 +311,7 @@ def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
         "outlet": summary_of_samples(rows),
         "wall_fines_ratio_25": None,
     }
-    snap = snaps.taken.get(f"{WALL_RATIO_FRACTION:g}")  # the snapshot at 25 % discharged
+    snap = snaps.taken.get(snaps.key(WALL_RATIO_FRACTION))  # the snapshot at 25 % discharged
     if snap is not None and "omega" in snap:
         mesh = run.manager.mesh
         wall = np.zeros(mesh.mesh.numberOfCells, dtype=bool)
@@ -323,7 +326,7 @@ def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
         figs.mkdir(exist_ok=True)
         x, y = sample_midpoints(rows)
         plot_outlet_curve(x, y, figs / "outlet.png", title=f"{run.scene.name}: fines at the outlet")
-        drawn = {f"{f:g}" for f in run.scene.data["discharge"]["map_fractions"]}
+        drawn = {snaps.key(f) for f in run.scene.data["discharge"]["map_fractions"]}
         for key, snap in snaps.taken.items():
             if key not in drawn:
                 continue
