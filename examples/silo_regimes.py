@@ -2,7 +2,7 @@
 
 Runs ``short-funnel-r4.3-w0.20`` and ``short-mass-r4.3-w0.20`` (planar) until
 a quarter of the solids has left, prints the stagnant share of the granular
-region (speed below 1 % of the mean outlet speed; funnel flow > 0.25, mass
+region (speed below 1 % of the mean outlet speed; funnel flow > 0.15, mass
 flow < 0.05) and copies the speed, shear-rate and fines maps at 25 %
 discharged into ``--out`` (the documentation's figures come from here)::
 

@@ -48,7 +48,7 @@ FLOW_CLOSURE: dict[str, dict[str, Any]] = {
         "model": "artoni",
         "air_viscosity": 1e-2,
         "eta_max": 1e5,
-        "friction_limit": 1.0,
+        "friction_limit": 0.5,
         "cohesion": 10.0,
         "relaxation": 0.7,
         "tolerance": 1e-2,
