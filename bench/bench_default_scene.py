@@ -119,6 +119,21 @@ def measure_once(resolution: str, keep: Path | None = None) -> dict[str, Any]:
     }
 
 
+def finish(results: dict[str, Any], render_fn: Any, out: Path, heading: str, json_path: Path | None) -> int:
+    """Record the end load and the runs' solvers in ``results["machine"]``, print and publish the section.
+
+    ``render_fn(results) -> str``: the section's markdown, made after the machine record is complete.
+    """
+    machine = results["machine"]
+    machine["load_average_end"] = _load_average()
+    machine["species_solver"] = results["runs"][0]["species_solver"]
+    machine["flow_solver"] = results["runs"][0]["flow_solver"]
+    section = render_fn(results)
+    print(section)
+    publish(out, heading, section, json_path, results)
+    return 0
+
+
 def render(results: dict[str, Any]) -> str:
     """The markdown section."""
     runs = results["runs"]
@@ -186,13 +201,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         r = measure_once(args.resolution, None if args.keep is None else args.keep / f"run_{i + 1}")
         results["runs"].append(r)
         print(f"run {i + 1}: {r['cells']} cells, {r['steps']} steps, {r['wall_s']:.0f} s", flush=True)
-    results["machine"]["load_average_end"] = _load_average()
-    results["machine"]["species_solver"] = results["runs"][0]["species_solver"]
-    results["machine"]["flow_solver"] = results["runs"][0]["flow_solver"]
-    section = render(results)
-    print(section)
-    publish(args.out, SECTION_HEADING, section, args.json, results)
-    return 0
+    return finish(results, render, args.out, SECTION_HEADING, args.json)
 
 
 if __name__ == "__main__":

@@ -36,8 +36,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_default_scene import SCENE, measure_once  # noqa: E402
-from bench_species import _load_average, command_line, machine_info, machine_lines, publish  # noqa: E402
+from bench_default_scene import SCENE, finish, measure_once  # noqa: E402
+from bench_species import _load_average, command_line, machine_info, machine_lines  # noqa: E402
 
 from fipyseg.discharge import read_outlet  # noqa: E402
 
@@ -139,13 +139,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     reference = results["runs"][-1]["samples"]
     for r in results["runs"]:
         r["difference"] = differences(r["samples"], reference, args.head)
-    results["machine"]["load_average_end"] = _load_average()
-    results["machine"]["species_solver"] = results["runs"][0]["species_solver"]
-    results["machine"]["flow_solver"] = results["runs"][0]["flow_solver"]
-    section = render(results)
-    print(section)
-    publish(args.out, SECTION_HEADING, section, args.json, results)
-    return 0
+    return finish(results, render, args.out, SECTION_HEADING, args.json)
 
 
 if __name__ == "__main__":
