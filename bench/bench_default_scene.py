@@ -26,7 +26,7 @@ import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -119,7 +119,9 @@ def measure_once(resolution: str, keep: Path | None = None) -> dict[str, Any]:
     }
 
 
-def finish(results: dict[str, Any], render_fn: Any, out: Path, heading: str, json_path: Path | None) -> int:
+def finish(
+    results: dict[str, Any], render_fn: Callable[[dict[str, Any]], str], out: Path, heading: str, json_path: Path | None
+) -> int:
     """Record the end load and the runs' solvers in ``results["machine"]``, print and publish the section.
 
     ``render_fn(results) -> str``: the section's markdown, made after the machine record is complete.

@@ -31,15 +31,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_default_scene import SCENE, finish, measure_once  # noqa: E402
 from bench_species import _load_average, command_line, machine_info, machine_lines  # noqa: E402
 
-from fipyseg.discharge import read_outlet  # noqa: E402
+from fipyseg.discharge import read_outlet, sample_differences  # noqa: E402
 
 SECTION_HEADING = "## Error against run time: the default scene's mesh study (bench/bench_mesh_study.py)"
 RESOLUTIONS = ("coarse", "default", "fine")
@@ -58,20 +56,6 @@ def measure(resolution: str) -> dict[str, Any]:
         **{k: r[k] for k in (*keys, "species_solver", "flow_solver")},
         "stagnant_fraction_25": summary.get("stagnant_fraction_25"),
         "samples": samples,
-    }
-
-
-def differences(samples: Sequence[float], reference: Sequence[float], head: int) -> dict[str, float | None]:
-    """Largest |difference| over the first ``head`` samples, largest and mean over the samples both hold (-)."""
-    n = min(len(samples), len(reference))
-    if n == 0:
-        return {"max_head": None, "max_all": None, "mean_all": None, "compared": 0}
-    d = np.abs(np.asarray(samples[:n]) - np.asarray(reference[:n]))
-    return {
-        "max_head": float(d[: min(head, n)].max()),
-        "max_all": float(d.max()),
-        "mean_all": float(d.mean()),
-        "compared": n,
     }
 
 
@@ -101,7 +85,7 @@ def render(results: dict[str, Any]) -> str:
         if r is ref:
             diff_cells = "reference | reference | reference"
         else:
-            diff_cells = f"{d['max_head']:.3f} | {d['max_all']:.3f} | {d['mean_all']:.3f}"
+            diff_cells = f"{d['max_head']:.3f} | {d['max']:.3f} | {d['mean']:.3f}"
         stagnant = "-" if r["stagnant_fraction_25"] is None else f"{r['stagnant_fraction_25']:.3f}"
         end = r["stop_reason"]
         if r["discharge_time_s"] is not None:
@@ -138,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{resolution}: {r['cells']} cells, {r['steps']} steps, {r['wall_s']:.0f} s", flush=True)
     reference = results["runs"][-1]["samples"]
     for r in results["runs"]:
-        r["difference"] = differences(r["samples"], reference, args.head)
+        r["difference"] = sample_differences(r["samples"], reference, args.head)
     return finish(results, render, args.out, SECTION_HEADING, args.json)
 
 

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from fipyseg.discharge import read_outlet, sample_midpoints
+from fipyseg.discharge import read_outlet, sample_differences, sample_midpoints
 from fipyseg.output import OutletCurve, plot_outlet_curves
 
 
@@ -59,9 +59,8 @@ def compare_runs(runs: Sequence[tuple[Path, str]]) -> list[dict[str, Any]]:
         if ref is None:
             ref = y
         else:
-            n = min(ref.size, y.size)
-            row["compared_samples"] = n
-            row["max_difference"] = float(np.max(np.abs(y[:n] - ref[:n]))) if n else None
+            d = sample_differences(y, ref)
+            row["compared_samples"], row["max_difference"] = d["compared"], d["max"]
         rows.append(row)
     return rows
 

@@ -346,6 +346,29 @@ def sample_midpoints(rows: Sequence[tuple[int, float, float, float]]) -> tuple[n
     return 0.5 * (starts + ends), np.array([r[3] for r in rows])
 
 
+def sample_differences(
+    samples: Sequence[float], reference: Sequence[float], head: int | None = None
+) -> dict[str, float | int | None]:
+    """How far two outlet curves are apart, sample by sample (normalised fines, -).
+
+    Compared are the samples both curves hold (the first ``compared``; they
+    must be cut alike: the same number of equal samples, or the same sample
+    volume). ``max`` and ``mean``: the largest and the mean ``|samples -
+    reference|`` over them; ``max_head``: the largest over the first ``head``
+    of them (``None`` without ``head``). All ``None`` when nothing is compared.
+    """
+    n = min(len(samples), len(reference))
+    if n == 0:
+        return {"compared": 0, "max": None, "mean": None, "max_head": None}
+    d = np.abs(np.asarray(samples[:n], dtype=float) - np.asarray(reference[:n], dtype=float))
+    return {
+        "compared": n,
+        "max": float(d.max()),
+        "mean": float(d.mean()),
+        "max_head": None if head is None else float(d[: max(1, min(head, n))].max()),
+    }
+
+
 #: half-width of the band around 1 of a pseudo-steady stage (normalised fines)
 STEADY_BAND = 0.15
 

@@ -9,6 +9,7 @@ from fipyseg.discharge import (
     cut_samples,
     nrmse,
     read_curve,
+    sample_differences,
     sample_midpoints,
     stagnant_fraction,
     steady_stage,
@@ -84,6 +85,16 @@ def test_sample_midpoints():
     mid, norm = sample_midpoints(rows)
     np.testing.assert_allclose(mid, [0.125, 0.375])
     np.testing.assert_allclose(norm, [1.0, 1.5])
+
+
+def test_sample_differences_compare_the_samples_both_curves_hold():
+    d = sample_differences([1.4, 1.0, 0.5], [1.0, 1.2, 0.8, 2.0], head=2)
+    assert d["compared"] == 3
+    assert d["max"] == pytest.approx(0.4) and d["mean"] == pytest.approx(0.3)
+    assert d["max_head"] == pytest.approx(0.4)
+    assert sample_differences([1.0, 1.5], [1.1, 1.0], head=1)["max_head"] == pytest.approx(0.1)
+    assert sample_differences([1.0], [1.0])["max_head"] is None  # no head asked
+    assert sample_differences([], [1.0]) == {"compared": 0, "max": None, "mean": None, "max_head": None}
 
 
 def test_read_curve_accepts_both_abscissa_names(tmp_path):
