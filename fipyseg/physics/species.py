@@ -27,7 +27,26 @@ Discretisation (finite volumes, implicit Euler, Newton or Picard sweeps):
   an M-matrix solve (omega >= 0 at every sweep, linear convergence);
 - outflow/inflow through the boundary as implicit/explicit sources, so the
   fines that leave are counted exactly;
-- optional physical diffusion (two-point flux, no non-orthogonal correction).
+- optional physical diffusion (two-point flux, no non-orthogonal correction);
+- ``advection = "van_leer"`` or ``"minmod"``: limited (TVD) second-order
+  face values of omega instead of the upwind ones, in the bulk advection
+  (omega_f = omega_U + psi(r)/2 (omega_D - omega_U)) and in the
+  percolation's two-point flux (a* (1 - b*), each side reconstructed
+  towards the other), with r from the gradient of omega in the cell the
+  value is reconstructed from (Darwish & Moukalled 2003), its far value
+  clamped to the range of that cell's neighbours, so that a face value lies
+  between the two cells' values. The second-order part is a deferred
+  (explicit) source, so each sweep keeps the upwind matrix and stays
+  exactly conservative; the sweeps converge linearly, not quadratically.
+  The converged bulk advection is bounded (psi <= 2 and psi <= 2 r); an
+  unconverged iterate need not be, so a posteriori: when the sweeps have
+  converged to an omega outside [0, 1] (beyond ``bounds_tolerance``), the
+  faces of the cells outside are made first order for the rest of the step
+  and the sweeps go on (``limited_first_order_faces_max`` in the
+  diagnostics counts them). It acts where the cell, its neighbours and the
+  other cell are all granular (phi >= 1/2); at the free surface the scheme
+  is upwind.
+  Time stays implicit Euler (first order).
 
 "Exactly conservative" is up to the linear solve: ``linear_solver =
 "bicgstab"`` (default) iterates Jacobi-preconditioned BiCGSTAB to round-off
@@ -50,7 +69,7 @@ from ..core.fields import FieldRegistry
 from ..core.registry import Param
 from ..core.submodel import Submodel, fraction_bounds_problem
 from ..errors import SceneError
-from ..geometry.mesh import face_cells
+from ..geometry.mesh import face_cells, gauss_gradient_operator
 from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
 from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
 from .mixture import Mixture
@@ -63,6 +82,23 @@ G_HAT = np.array([0.0, -1.0])
 INITIAL_PROFILES = ("uniform", "bands")
 #: largest relative gap between omega0 and the granular mean of the raw banded profile
 BANDS_MEAN_TOLERANCE = 0.05
+#: face values of omega in the fluxes (``segregation.advection``): upwind or a TVD limiter
+ADVECTION_SCHEMES = ("upwind", "van_leer", "minmod")
+#: phi from which a cell counts as granular for the limited advection's stencil (-)
+LIMITED_PHI_MIN = 0.5
+
+
+def tvd_limiter(r: np.ndarray, scheme: str) -> np.ndarray:
+    """The flux limiter psi(r) (-) of a TVD scheme: 0 for r <= 0, psi <= 2 and psi <= 2 r.
+
+    ``"van_leer"``: (r + |r|) / (1 + |r|); ``"minmod"``: max(0, min(1, r)).
+    """
+    r = np.asarray(r, dtype=float)
+    if scheme == "van_leer":
+        return (r + np.abs(r)) / (1.0 + np.abs(r))
+    if scheme == "minmod":
+        return np.clip(r, 0.0, 1.0)
+    raise ValueError(f"no TVD limiter {scheme!r}; choose one of {ADVECTION_SCHEMES[1:]}")
 
 
 def banded_profile(bands: list[float], height: float) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
@@ -123,6 +159,12 @@ class FinesTransport(Submodel, name="fines_transport"):
         ),
         "feed_omega": Param(None, float, 0.0, 1.0, doc="omega of material entering the domain (default omega0)"),
         "linearization": Param("newton", str, choices=("newton", "picard"), doc="sweep linearisation of the flux"),
+        "advection": Param(
+            "upwind",
+            str,
+            choices=ADVECTION_SCHEMES,
+            doc="face values of omega in the fluxes: upwind (first order) or a TVD limiter (second order in space)",
+        ),
         "linear_solver": LINEAR_SOLVER_PARAM,
         "percolation_cfl_weight": Param(
             1.0,
@@ -214,6 +256,14 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.out_rate = fp.CellVariable(mesh=m, value=0.0)  # 1/s, implicit outflow
         self.in_source = fp.CellVariable(mesh=m, value=0.0)  # 1/s, explicit inflow of fines
         self.phase_change = fp.CellVariable(mesh=m, value=0.0)  # 1/s, omega_old d(phi)/dt
+        self.limited_source = fp.CellVariable(mesh=m, value=0.0)  # 1/s, deferred TVD correction
+        self._limiter = self.p["advection"] if self.p["advection"] != "upwind" else None
+        self._first_order = np.zeros(n_faces, dtype=bool)  # faces kept upwind in this step
+        self.first_order_faces_max = 0  # most faces kept upwind in one step (a posteriori)
+        if self._limiter is not None:
+            self._grad = gauss_gradient_operator(m)
+            self._centers = np.asarray(m.cellCenters.value, dtype=float)
+            self._faces_all = np.flatnonzero(self._interior)
         self._with_diffusion = not isinstance(self.diffusion, NoDiffusion)
         self.flux_term = FaceFluxTerm(n_faces)
         self.cell_term = CellCoefficientTerm(m.numberOfCells)
@@ -263,6 +313,8 @@ class FinesTransport(Submodel, name="fines_transport"):
         rhs = self.in_source - self.phase_change
         if self._newton:
             rhs = rhs + self.newton_source
+        if self._limiter is not None:
+            rhs = rhs + self.limited_source
         if self._with_diffusion:
             rhs = fp.DiffusionTerm(coeff=self.diff_coeff) + rhs  # div(phi D grad omega)
         return lhs == rhs
@@ -320,6 +372,14 @@ class FinesTransport(Submodel, name="fines_transport"):
         terms = self.flux_term
         terms.clear()
         terms.add_upwind(bulk)
+        # limited advection: the second-order part of the fluxes, oriented from cell 0 to cell 1
+        # (m^3/s), a deferred source; psi of the bulk faces for the diagnostics
+        recon = self._reconstruction(w, phi) if self._limiter is not None else None
+        psi = None
+        if recon is not None:
+            up = np.where(bulk >= 0.0, i0, i1)
+            w_up, psi = recon(up, np.where(bulk >= 0.0, i1, i0))
+            correction = bulk * (w_up - w[up])
 
         # percolation: two-point flux f = q(omega_f) a (1 - b), a = omega of the cell
         # the fines leave, b = omega of the cell they enter, omega_f = (a + b)/2
@@ -361,6 +421,18 @@ class FinesTransport(Submodel, name="fines_transport"):
             self.perc_coeff.setValue(sigma * phi_f * forward * G_HAT[:, None])
         terms.add_upwind(sigma * phi_f * forward * self._gn * self._area)
         speed = qa * (1.0 - b) * phi_f * np.abs(self._gn)  # normal percolation speed
+        if recon is not None:
+            # the two-point flux of the reconstructed values: a* (1 - b*) for a (1 - b)
+            a_face, _ = recon(from_cell, to_cell)
+            b_face, _ = recon(to_cell, from_cell)
+            correction += sigma * self._gn * phi_f * self._area * qa * (a_face * (1.0 - b_face) - a * (1.0 - b))
+            correction = np.where(inner, correction, 0.0)
+            limited = np.zeros_like(w)
+            np.add.at(limited, i0, -correction)
+            np.add.at(limited, i1, correction)
+            limited /= self._volume
+            if reference:
+                self.limited_source.setValue(limited)
 
         if self._with_diffusion:
             d = np.asarray(self.diffusion.coefficient(shear_f), dtype=float)
@@ -392,7 +464,47 @@ class FinesTransport(Submodel, name="fines_transport"):
         cells.source[:] = in_src / self._volume
         if self._newton:
             cells.source += newton_source
-        self._num_diff = float(np.max(0.5 * (np.abs(flux / self._area_safe) + np.abs(speed)) * self._distance * inner))
+        bulk_speed = np.abs(flux / self._area_safe)
+        if psi is not None:
+            bulk_speed = bulk_speed * (1.0 - 0.5 * psi)  # the first-order part the limiter leaves
+            cells.source += limited
+        self._num_diff = float(np.max(0.5 * (bulk_speed + np.abs(speed)) * self._distance * inner))
+
+    def _reconstruction(self, w: np.ndarray, phi: np.ndarray) -> Callable[[np.ndarray, np.ndarray], tuple]:
+        """The limited (TVD) reconstruction of ``w`` at the faces, for one iterate.
+
+        Returns ``value(src, dst) -> (omega_face, psi)``: per face, the value
+        of omega at the face seen from the cell ``src`` towards its neighbour
+        ``dst``, ``omega_src + psi(r) (omega_dst - omega_src) / 2`` with
+        ``r = (omega_src - omega_far) / (omega_dst - omega_src)`` and the far
+        value ``omega_far = omega_dst - 2 grad(omega)_src . (x_dst - x_src)``
+        clamped to the range of omega over ``src`` and its neighbours, so
+        that the face value lies between omega_src and omega_dst. psi = 0 (the
+        first-order value) unless ``src``, its neighbours and ``dst`` are all
+        granular (phi >= 1/2), and on boundary faces (``src == dst``).
+        """
+        faces = self._faces_all
+        a0, a1 = self._id0[faces], self._id1[faces]
+        lo, hi, phi_min = w.copy(), w.copy(), phi.copy()
+        for c, other in ((a0, a1), (a1, a0)):
+            np.minimum.at(lo, c, w[other])
+            np.maximum.at(hi, c, w[other])
+            np.minimum.at(phi_min, c, phi[other])
+        gx, gy = self._grad[0] @ w, self._grad[1] @ w
+        centers, scheme = self._centers, self._limiter
+
+        def value(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            d = centers[:, dst] - centers[:, src]
+            far = np.clip(w[dst] - 2.0 * (gx[src] * d[0] + gy[src] * d[1]), lo[src], hi[src])
+            jump = w[dst] - w[src]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                r = np.where(jump != 0.0, (w[src] - far) / jump, 0.0)
+            active = (phi_min[src] >= LIMITED_PHI_MIN) & (phi[dst] >= LIMITED_PHI_MIN) & (src != dst)
+            active &= ~self._first_order
+            psi = np.where(active, tvd_limiter(r, scheme), 0.0)
+            return w[src] + 0.5 * psi * jump, psi
+
+        return value
 
     def _rate_slope(self, omega: np.ndarray, shear: np.ndarray, h: float = 1e-7) -> np.ndarray:
         """dq/domega (m/s) by central differences; zero where q does not depend on omega."""
@@ -406,6 +518,7 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.omega.updateOld()
         # phi.old is phi itself for a phase provider that keeps no old value
         self._phi_eff_old = np.maximum(np.asarray(self.phi.old.value, dtype=float), self.p["phi_floor"])
+        self._first_order[:] = False
 
     def sweep(self, dt: float) -> float:
         before = np.array(self.omega.value, copy=True)
@@ -414,7 +527,24 @@ class FinesTransport(Submodel, name="fines_transport"):
         # both vanish (walls, air) is expected and harmless there
         with np.errstate(invalid="ignore", divide="ignore"):
             self.equation.sweep(var=self.omega, dt=dt, solver=self.solver)
-        return float(np.max(np.abs(self.omega.value - before)))
+        change = float(np.max(np.abs(self.omega.value - before)))
+        if self._limiter is not None and change <= self.tolerance:
+            # a posteriori: a converged iterate that leaves [0, 1] turns the faces about the cells
+            # that left it first order for the rest of the step, and the sweeps go on
+            w = np.asarray(self.omega.value)
+            tol = self.p["bounds_tolerance"]
+            out = (w < -tol) | (w > 1.0 + tol)
+            # the faces of the cells outside and of their neighbours, which feed them
+            near = out.copy()
+            faces = out[self._id0] | out[self._id1]
+            near[self._id0[faces]] = True
+            near[self._id1[faces]] = True
+            touching = near[self._id0] | near[self._id1]
+            if (touching & ~self._first_order).any():
+                self._first_order |= touching
+                self.first_order_faces_max = max(self.first_order_faces_max, int(self._first_order.sum()))
+                return max(change, 2.0 * self.tolerance)
+        return change
 
     def check(self) -> str | None:
         return fraction_bounds_problem("omega", self.omega.value, self.p["bounds_tolerance"])
@@ -496,16 +626,19 @@ class FinesTransport(Submodel, name="fines_transport"):
             "omega_max": float(w.max()),
             "numerical_diffusion_max_m2_s": self._num_diff,
             "physical_diffusion_max_m2_s": self._phys_diff,
+            "limited_first_order_faces_max": self.first_order_faces_max,
         }
 
     def state(self) -> dict[str, np.ndarray]:
         return {
             "omega": np.array(self.omega.value),
             "ledger": np.array([self.initial_fines, self.discharged, self.fed]),
+            "first_order_faces_max": np.array(self.first_order_faces_max),
         }
 
     def load_state(self, state: dict[str, np.ndarray]) -> None:
         self.omega.setValue(state["omega"])
         self.omega.updateOld()
         self.initial_fines, self.discharged, self.fed = (float(v) for v in state["ledger"])
+        self.first_order_faces_max = int(state.get("first_order_faces_max", 0))
         self._update_coefficients(dt=None)

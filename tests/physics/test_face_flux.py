@@ -5,7 +5,8 @@ The fines transport solves its bulk advection and percolation as one
 reference is the formulation with three FiPy ``UpwindConvectionTerm``
 (``FinesTransport.build_equation("upwind_terms")``). Both must give the same
 omega to round-off, on a triangle mesh with fluxes of both signs and in a
-whole hopper run with bulk flow, Newton percolation and outflow.
+whole hopper run with bulk flow, Newton percolation and outflow, upwind and
+with the limited advection (its deferred correction a source in both).
 """
 
 from __future__ import annotations
@@ -152,18 +153,23 @@ class UpwindTermsTransport(FinesTransport, name="test_upwind_terms_fines"):
         return super().build_equation("upwind_terms")
 
 
-def _hopper_omega(tmp_path, model: str) -> tuple[np.ndarray, float]:
-    run = make_run(tmp_path / model, "hopper-sector", [f"segregation.model={model}", "time.t_end=0.3"])
+@pytest.fixture(autouse=True, scope="module")
+def _unregister():
+    yield
+    FinesTransport._registry.pop("test_upwind_terms_fines", None)
+
+
+def _hopper_omega(tmp_path, model: str, advection: str) -> tuple[np.ndarray, float]:
+    sets = [f"segregation.model={model}", f"segregation.advection={advection}", "time.t_end=0.3"]
+    run = make_run(tmp_path / model, "hopper-sector", sets)
     run.manager.run(run.t_end, [])
     return np.array(run.species.omega.value), run.species.discharged
 
 
-def test_fines_transport_matches_the_upwind_terms_formulation(tmp_path):
-    try:
-        fast, out_fast = _hopper_omega(tmp_path, "fines_transport")
-        reference, out_ref = _hopper_omega(tmp_path, "test_upwind_terms_fines")
-    finally:
-        FinesTransport._registry.pop("test_upwind_terms_fines", None)
+@pytest.mark.parametrize("advection", ["upwind", "van_leer"])
+def test_fines_transport_matches_the_upwind_terms_formulation(tmp_path, advection):
+    fast, out_fast = _hopper_omega(tmp_path, "fines_transport", advection)
+    reference, out_ref = _hopper_omega(tmp_path, "test_upwind_terms_fines", advection)
     assert np.ptp(reference) > 0.05  # segregation happened: the comparison is not trivial
     np.testing.assert_allclose(fast, reference, rtol=0, atol=1e-12)
     assert out_ref > 0 and out_fast == pytest.approx(out_ref, rel=1e-12)
