@@ -82,10 +82,13 @@ def flow_solver(run: Any) -> str:
     return f"MUMPS {mumps.version()} (sequential{linked})"
 
 
-def measure_once(resolution: str, keep: Path | None = None) -> dict[str, Any]:
+def measure_once(
+    resolution: str, keep: Path | None = None, scene_name: str = SCENE, sets: Sequence[str] = ()
+) -> dict[str, Any]:
     """One whole discharge of the default scene; its summary numbers and the split of the wall time.
 
     ``keep``: a new folder to copy the run's results into (outlet.csv, figures, fields).
+    ``scene_name``, ``sets``: another discharge preset, and ``--set`` assignments.
     """
     import fipyseg.runner as runner
 
@@ -95,7 +98,7 @@ def measure_once(resolution: str, keep: Path | None = None) -> dict[str, Any]:
     runner.build_run = _timed_build(timings, info)
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            scene = load_scene(SCENE, [], resolution)
+            scene = load_scene(scene_name, list(sets), resolution)
             start = time.perf_counter()
             summary = run_scene(scene, Path(tmp) / "run")
             wall = time.perf_counter() - start
