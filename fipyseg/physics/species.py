@@ -41,8 +41,8 @@ Discretisation (finite volumes, implicit Euler, Newton or Picard sweeps):
   The converged bulk advection is bounded (psi <= 2 and psi <= 2 r); an
   unconverged iterate need not be, so a posteriori: when the sweeps have
   converged to an omega outside [0, 1] (beyond ``bounds_tolerance``), the
-  faces of the cells outside are made first order for the rest of the step
-  and the sweeps go on (``limited_first_order_faces_max`` in the
+  faces of the cells outside and of their neighbours are made first order
+  for the rest of the step and the sweeps go on (``limited_first_order_faces_max`` in the
   diagnostics counts them). It acts where the cell, its neighbours and the
   other cell are all granular (phi >= 1/2); at the free surface the scheme
   is upwind.

@@ -8,9 +8,9 @@ Verified against exact solutions (docs/verification.rst, "Limited advection"):
   upwind's. Measured: upwind 0.447, 0.269 (order 0.73); van Leer 0.127,
   0.0565 (order 1.17) at cell sizes 0.04, 0.02 m;
 - the same rotation of a slotted disk of omega in {0, 1} at CFL 0.8 and 4:
-  bounded to 1e-9 (a converged iterate outside [0, 1] turns the faces of
-  the offending cells first order for the rest of the step), conservative,
-  and more accurate than upwind;
+  bounded to 1e-9 (a converged iterate outside [0, 1] turns the faces about
+  the offending cells first order for the rest of the step; at most 9 of
+  1810 at CFL 0.8), conservative, and more accurate than upwind;
 - the Gray-Thornton sheared column (shocks of the percolation flux, which
   the limited scheme reconstructs too): mean |omega - exact| at 100 cells
   0.0141 upwind, 0.0070 van Leer, 0.0082 minmod.
