@@ -45,7 +45,9 @@ Discretisation (finite volumes, implicit Euler, Newton or Picard sweeps):
   for the rest of the step and the sweeps go on (``limited_first_order_faces_max`` in the
   diagnostics counts them). It acts where the cell, its neighbours and the
   other cell are all granular (phi >= 1/2); at the free surface the scheme
-  is upwind.
+  is upwind. Where a face's Courant number c exceeds 1, psi is scaled by
+  1/c: there implicit Euler's own diffusion exceeds upwinding's, and the
+  scaling keeps the sweeps contracting at large steps.
   Time stays implicit Euler (first order).
 
 "Exactly conservative" is up to the linear solve: ``linear_solver =
@@ -372,14 +374,6 @@ class FinesTransport(Submodel, name="fines_transport"):
         terms = self.flux_term
         terms.clear()
         terms.add_upwind(bulk)
-        # limited advection: the second-order part of the fluxes, oriented from cell 0 to cell 1
-        # (m^3/s), a deferred source; psi of the bulk faces for the diagnostics
-        recon = self._reconstruction(w, phi) if self._limiter is not None else None
-        psi = None
-        if recon is not None:
-            up = np.where(bulk >= 0.0, i0, i1)
-            w_up, psi = recon(up, np.where(bulk >= 0.0, i1, i0))
-            correction = bulk * (w_up - w[up])
 
         # percolation: two-point flux f = q(omega_f) a (1 - b), a = omega of the cell
         # the fines leave, b = omega of the cell they enter, omega_f = (a + b)/2
@@ -421,7 +415,17 @@ class FinesTransport(Submodel, name="fines_transport"):
             self.perc_coeff.setValue(sigma * phi_f * forward * G_HAT[:, None])
         terms.add_upwind(sigma * phi_f * forward * self._gn * self._area)
         speed = qa * (1.0 - b) * phi_f * np.abs(self._gn)  # normal percolation speed
-        if recon is not None:
+        # limited advection: the second-order part of the fluxes, oriented from cell 0 to cell 1
+        # (m^3/s), a deferred source; psi of the bulk faces for the diagnostics
+        psi = None
+        if self._limiter is not None:
+            # the percolation flux's sensitivity to the two cells' omega (m^3/s), for the Courant number
+            slope = forward - reverse if self._newton else forward
+            weight = self._courant_weight(self._bulk_speed + slope * phi_f * np.abs(self._gn), dt)
+            recon = self._reconstruction(w, phi, weight)
+            up = np.where(bulk >= 0.0, i0, i1)
+            w_up, psi = recon(up, np.where(bulk >= 0.0, i1, i0))
+            correction = bulk * (w_up - w[up])
             # the two-point flux of the reconstructed values: a* (1 - b*) for a (1 - b)
             a_face, _ = recon(from_cell, to_cell)
             b_face, _ = recon(to_cell, from_cell)
@@ -470,7 +474,23 @@ class FinesTransport(Submodel, name="fines_transport"):
             cells.source += limited
         self._num_diff = float(np.max(0.5 * (bulk_speed + np.abs(speed)) * self._distance * inner))
 
-    def _reconstruction(self, w: np.ndarray, phi: np.ndarray) -> Callable[[np.ndarray, np.ndarray], tuple]:
+    def _courant_weight(self, speed: np.ndarray, dt: float | None) -> np.ndarray:
+        """Per face, min(1, 1/c) with c = speed dt / (distance of the cell centres) (-).
+
+        ``speed`` (m/s): the normal bulk speed plus the percolation flux's
+        sensitivity, as the CFL control measures them. Where c > 1, implicit
+        Euler's own diffusion, c |v| h / 2, exceeds upwinding's, so a
+        second-order face value buys little there; the limiter is scaled down
+        by 1/c, which keeps psi in the TVD region and the deferred
+        correction's sweeps contracting at any dt. 1 without a step (``dt`` None).
+        """
+        if dt is None:
+            return np.ones_like(speed)
+        return 1.0 / np.maximum(np.abs(speed) * dt / self._distance, 1.0)
+
+    def _reconstruction(
+        self, w: np.ndarray, phi: np.ndarray, weight: np.ndarray
+    ) -> Callable[[np.ndarray, np.ndarray], tuple]:
         """The limited (TVD) reconstruction of ``w`` at the faces, for one iterate.
 
         Returns ``value(src, dst) -> (omega_face, psi)``: per face, the value
@@ -481,7 +501,8 @@ class FinesTransport(Submodel, name="fines_transport"):
         clamped to the range of omega over ``src`` and its neighbours, so
         that the face value lies between omega_src and omega_dst. psi = 0 (the
         first-order value) unless ``src``, its neighbours and ``dst`` are all
-        granular (phi >= 1/2), and on boundary faces (``src == dst``).
+        granular (phi >= 1/2), and on boundary faces (``src == dst``); psi is
+        multiplied by ``weight`` (per face, in [0, 1]).
         """
         faces = self._faces_all
         a0, a1 = self._id0[faces], self._id1[faces]
@@ -501,7 +522,7 @@ class FinesTransport(Submodel, name="fines_transport"):
                 r = np.where(jump != 0.0, (w[src] - far) / jump, 0.0)
             active = (phi_min[src] >= LIMITED_PHI_MIN) & (phi[dst] >= LIMITED_PHI_MIN) & (src != dst)
             active &= ~self._first_order
-            psi = np.where(active, tvd_limiter(r, scheme), 0.0)
+            psi = np.where(active, weight * tvd_limiter(r, scheme), 0.0)
             return w[src] + 0.5 * psi * jump, psi
 
         return value

@@ -6,6 +6,7 @@ to 1e-9, no NaN, fines conserved (closed column: 1e-8 relative; hopper with
 an outlet: in domain + discharged - fed = initial to 1e-6). The steps are
 fixed (CFL about 0.5 for constant K on these meshes): the guarantees must
 hold for the step given, and a step that fails to converge fails the test.
+The hopper runs with the upwind and with the limited (van Leer) advection.
 """
 
 from __future__ import annotations
@@ -66,13 +67,19 @@ def test_sheared_column(run_scene_quiet, percolation, k_law):
     assert w[y < 0.01].mean() > 0.2 > w[y > 0.04].mean()
 
 
+@pytest.mark.parametrize("advection", ["upwind", "van_leer"])
 @pytest.mark.parametrize("axisymmetric", [False, True], ids=["wedge", "cone"])
 @pytest.mark.parametrize(("percolation", "k_law"), CASES)
-def test_converging_hopper(run_scene_quiet, percolation, k_law, axisymmetric):
+def test_converging_hopper(run_scene_quiet, percolation, k_law, axisymmetric, advection):
     geometry = f"geometry.axisymmetric={str(axisymmetric).lower()}"
+    # the limited scheme's deferred correction converges linearly: with inverse_square on the cone
+    # a step took 17-29 sweeps, one 50 (Newton with upwind: 3), so it gets a larger budget
+    sweeps = "time.max_sweeps=80" if advection != "upwind" else "time.max_sweeps=40"
     run = run_scene_quiet(
         "hopper-sector",
-        _sets(percolation, k_law) + [geometry, "time.t_end=8.0", "time.adaptive=false", "time.dt=0.1"],
+        _sets(percolation, k_law)
+        + [geometry, f"segregation.advection={advection}", sweeps, "time.t_end=8.0", "time.adaptive=false"]
+        + ["time.dt=0.1"],
     )
     _assert_guarantees(run, closed=False)
     sp = run.species
