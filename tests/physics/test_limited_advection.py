@@ -15,7 +15,7 @@ Verified against exact solutions (docs/verification.rst, "Limited advection"):
   is scaled down by the faces' Courant numbers, 0.0599 against 0.0709;
 - the Gray-Thornton sheared column (shocks of the percolation flux, which
   the limited scheme reconstructs too): mean |omega - exact| at 100 cells
-  0.0141 upwind, 0.0070 van Leer, 0.0082 minmod.
+  0.0141 upwind, 0.0071 van Leer, 0.0082 minmod.
 """
 
 from __future__ import annotations
