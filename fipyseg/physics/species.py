@@ -42,13 +42,13 @@ Discretisation (finite volumes, implicit Euler, Newton or Picard sweeps):
   unconverged iterate need not be, so a posteriori: when the sweeps have
   converged to an omega outside [0, 1] (beyond ``bounds_tolerance``), the
   faces of the cells outside and of their neighbours are made first order
-  for the rest of the step and the sweeps go on (``limited_first_order_faces_max`` in the
-  diagnostics counts them). It acts where the cell, its neighbours and the
-  other cell are all granular (phi >= 1/2); at the free surface the scheme
-  is upwind. Where a face's Courant number c exceeds 1, psi is scaled by
-  1/c: there implicit Euler's own diffusion exceeds upwinding's, and the
-  scaling keeps the sweeps contracting at large steps.
-  Time stays implicit Euler (first order).
+  for the rest of the step and the sweeps go on
+  (``limited_first_order_faces_max`` in the diagnostics counts them). It
+  acts where the cell, its neighbours and the other cell are all granular
+  (phi >= 1/2); at the free surface the scheme is upwind. Where a face's
+  Courant number c exceeds 1, psi is scaled by 1/c: there implicit Euler's
+  own diffusion exceeds upwinding's, and the scaling keeps the sweeps
+  contracting at large steps. Time stays implicit Euler (first order).
 
 "Exactly conservative" is up to the linear solve: ``linear_solver =
 "bicgstab"`` (default) iterates Jacobi-preconditioned BiCGSTAB to round-off
