@@ -19,7 +19,7 @@ import numpy as np
 
 from .core.observers import CheckpointObserver, ConservationObserver, Observer, ProgressObserver
 from .core.submodel import Submodel
-from .core.sweep import SweepManager, TimeControl
+from .core.sweep import DEFAULT_TARGET_SWEEPS, SweepManager, TimeControl
 from .errors import FipysegError, SceneError, TimeStepError
 from .geometry import ColumnGeometry, HopperSectorGeometry, make_mesh
 from .output import (
@@ -135,6 +135,13 @@ def resolve_t_end(scene: Scene, species: FinesTransport | None) -> float:
     raise SceneError("time.t_end", "cannot be 'auto' for this scene: give the end time in seconds")
 
 
+def resolve_target_sweeps(given: int | None, submodels: list[Submodel]) -> int:
+    """``time.target_sweeps``: as given, else the largest a submodel asks for, at least 8."""
+    if given is not None:
+        return given
+    return max([DEFAULT_TARGET_SWEEPS] + [n for sm in submodels if (n := sm.target_sweeps()) is not None])
+
+
 @dataclass
 class Run:
     """A built run: mesh, manager and the observers that produce results."""
@@ -168,7 +175,7 @@ def build_run(
         cfl=tc["cfl"],
         adaptive=tc["adaptive"],
         max_sweeps=tc["max_sweeps"],
-        target_sweeps=tc["target_sweeps"],
+        target_sweeps=resolve_target_sweeps(tc["target_sweeps"], submodels),
         coupling=tc["coupling"],
         flow_every=tc["flow_every"],
         flow_sweeps=tc["flow_sweeps"],

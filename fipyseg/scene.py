@@ -72,7 +72,13 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "cfl": Param(0.5, float, 0.0, 1e3, open_low=True, doc="target CFL number"),
         "adaptive": Param(True, bool, doc="adapt dt to CFL and sweep count"),
         "max_sweeps": Param(40, int, 1, 1000, doc="sweeps per step before a step fails"),
-        "target_sweeps": Param(8, int, 1, 1000, doc="sweeps per step above which dt shrinks"),
+        "target_sweeps": Param(
+            None,
+            int,
+            1,
+            1000,
+            doc="sweeps per step above which dt shrinks (default 8; 12 with a limited advection of the fines)",
+        ),
         "dt_min": Param(1e-9, float, 0.0, None, open_low=True, unit="s", doc="smallest adaptive step"),
         "dt_max": Param(None, float, 0.0, None, open_low=True, unit="s", doc="largest adaptive step"),
         "coupling": Param(

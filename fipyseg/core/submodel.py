@@ -98,6 +98,15 @@ class Submodel(Registered, kind="submodel"):
         """max ``|speed|`` / cell size over the mesh (1/s): dt times this is the CFL number."""
         return 0.0
 
+    def target_sweeps(self) -> int | None:
+        """The ``time.target_sweeps`` this submodel needs when the scene leaves it unset, or None.
+
+        A submodel whose sweeps converge linearly needs a number of sweeps per
+        step that a smaller step hardly lowers; below twice it, the step
+        control would shrink dt and never let it grow back.
+        """
+        return None
+
     # -- diagnostics and persistence ----------------------------------------------------
     def diagnostics(self) -> dict[str, float]:
         """Scalar quantities for the summary (e.g. conservation errors)."""

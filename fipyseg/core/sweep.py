@@ -66,6 +66,10 @@ def dependency_order(submodels: Sequence[Submodel], staged: bool = False) -> lis
     return ordered
 
 
+#: sweeps per step above which an adaptive dt shrinks (below half of it, dt grows)
+DEFAULT_TARGET_SWEEPS = 8
+
+
 @dataclass
 class TimeControl:
     """How the SweepManager chooses time steps.
@@ -118,7 +122,7 @@ class TimeControl:
     cfl: float = 0.5
     adaptive: bool = True
     max_sweeps: int = 40
-    target_sweeps: int = 8
+    target_sweeps: int = DEFAULT_TARGET_SWEEPS
     growth: float = 1.5
     coupling: str = "monolithic"
     flow_every: int = 1

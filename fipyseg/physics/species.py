@@ -37,7 +37,8 @@ Discretisation (finite volumes, implicit Euler, Newton or Picard sweeps):
   clamped to the range of that cell's neighbours, so that a face value lies
   between the two cells' values. The second-order part is a deferred
   (explicit) source, so each sweep keeps the upwind matrix and stays
-  exactly conservative; the sweeps converge linearly, not quadratically.
+  exactly conservative; the sweeps converge linearly, not quadratically
+  (such a scene's ``time.target_sweeps`` defaults to 12).
   The converged bulk advection is bounded (psi <= 2 and psi <= 2 r); an
   unconverged iterate need not be, so a posteriori: when the sweeps have
   converged to an omega outside [0, 1] (beyond ``bounds_tolerance``), the
@@ -88,6 +89,9 @@ BANDS_MEAN_TOLERANCE = 0.05
 ADVECTION_SCHEMES = ("upwind", "van_leer", "minmod")
 #: phi from which a cell counts as granular for the limited advection's stencil (-)
 LIMITED_PHI_MIN = 0.5
+#: ``time.target_sweeps`` of a scene with the limited advection that leaves it unset: its
+#: sweeps converge linearly, 4-5 a step even at a Courant number of 0.07
+LIMITED_TARGET_SWEEPS = 12
 
 
 def tvd_limiter(r: np.ndarray, scheme: str) -> np.ndarray:
@@ -619,6 +623,10 @@ class FinesTransport(Submodel, name="fines_transport"):
         un = self._bulk_speed[inner]
         weight = self.p["percolation_cfl_weight"]
         return float(np.max(((weight * chord * gn + un) / self._distance[inner])[granular]))
+
+    def target_sweeps(self) -> int | None:
+        """:data:`LIMITED_TARGET_SWEEPS` with the limited advection, else None (the default)."""
+        return LIMITED_TARGET_SWEEPS if self.p["advection"] != "upwind" else None
 
     # -- diagnostics ----------------------------------------------------------------------
     def fines_in_domain(self) -> float:

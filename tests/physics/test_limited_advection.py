@@ -194,3 +194,14 @@ def test_gray_thornton_shocks_are_sharper_and_bounded(tmp_path):
         err, w = _column_error(tmp_path, scheme)
         assert err < 0.65 * upwind
         assert w.min() > -1e-9 and w.max() < 1.0 + 1e-9
+
+
+@pytest.mark.parametrize(
+    ("sets", "expected"),
+    [([], 8), (["segregation.advection=van_leer"], 12), (["segregation.advection=minmod", "time.target_sweeps=5"], 5)],
+)
+def test_limited_scenes_default_to_a_larger_sweep_target(tmp_path, sets, expected):
+    # the limited scheme needs 4-5 sweeps a step however small the step: with the usual 8 the
+    # step could only grow at 4 or fewer, and a fine funnel-flow silo's step fell to 6e-5 s
+    run = make_run(tmp_path, "sheared-column", sets, "coarse")
+    assert run.manager.time.target_sweeps == expected
