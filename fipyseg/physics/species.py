@@ -215,6 +215,8 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.diffusion = diffusion or NoDiffusion(mixture=percolation.mixture)
         self.initial = initial
         self.mixture: Mixture = percolation.mixture
+        # the TVD limiter of the face values of omega, or None for upwind
+        self._limiter: str | None = self.p["advection"] if self.p["advection"] != "upwind" else None
 
     # -- set-up -------------------------------------------------------------------------
     def setup(self, mesh: Any, fields: FieldRegistry, context: dict[str, Any]) -> None:
@@ -263,7 +265,6 @@ class FinesTransport(Submodel, name="fines_transport"):
         self.in_source = fp.CellVariable(mesh=m, value=0.0)  # 1/s, explicit inflow of fines
         self.phase_change = fp.CellVariable(mesh=m, value=0.0)  # 1/s, omega_old d(phi)/dt
         self.limited_source = fp.CellVariable(mesh=m, value=0.0)  # 1/s, deferred TVD correction
-        self._limiter = self.p["advection"] if self.p["advection"] != "upwind" else None
         self._first_order = np.zeros(n_faces, dtype=bool)  # faces kept upwind in this step
         self.first_order_faces_max = 0  # most faces kept upwind in one step (a posteriori)
         if self._limiter is not None:
@@ -626,7 +627,7 @@ class FinesTransport(Submodel, name="fines_transport"):
 
     def target_sweeps(self) -> int | None:
         """:data:`LIMITED_TARGET_SWEEPS` with the limited advection, else None (the default)."""
-        return LIMITED_TARGET_SWEEPS if self.p["advection"] != "upwind" else None
+        return LIMITED_TARGET_SWEEPS if self._limiter is not None else None
 
     # -- diagnostics ----------------------------------------------------------------------
     def fines_in_domain(self) -> float:
