@@ -163,13 +163,19 @@ def face_cells(mesh) -> FaceCells:
 
 
 def gauss_gradient_operator(mesh) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-    """FiPy's cell gradient ``CellVariable.grad`` (without constraints) as two sparse matrices (1/m).
+    """The Gauss cell gradient (without constraints) as two sparse matrices (1/m).
 
-    ``grad v = (Gx @ v, Gy @ v)``: the Gauss sum over the faces of a cell of
-    the face value (FiPy's ``arithmeticFaceValue``, linear in the two cells;
-    the cell's own value on the boundary) times the face's area projection,
-    over the cell volume. A product with these costs a few microseconds where
-    FiPy's lazily evaluated gradient variable costs milliseconds.
+    ``grad v = (Gx @ v, Gy @ v)``: the sum over the faces of a cell of the
+    face value (FiPy's ``arithmeticFaceValue``, linear in the two cells; the
+    cell's own value on the boundary) times the face's normal and length,
+    over the cell's area. On a planar mesh this is FiPy's
+    ``CellVariable.grad``. On an :class:`AxisymmetricGmsh2D` the lengths and
+    areas are the planar ones, so the result is the gradient in the (r, z)
+    plane: FiPy's own gradient sums the r-weighted areas over the r-weighted
+    volumes, which adds ``v / r`` to the radial component (the gradient of a
+    constant is not zero; FiPy issue #547). A product with these costs a few
+    microseconds where FiPy's lazily evaluated gradient variable costs
+    milliseconds.
     """
     fc = face_cells(mesh)
     n, faces = mesh.numberOfCells, np.arange(mesh.numberOfFaces)
@@ -180,12 +186,42 @@ def gauss_gradient_operator(mesh) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     inner = faces[fc.interior]
     rows = np.r_[fc.id0, fc.id1[inner]]
     cols = np.r_[faces, inner]
-    projections = np.asarray(mesh._areaProjections, dtype=float)
+    if isinstance(mesh, AxisymmetricGmsh2D):
+        projections, volume = fc.normals * mesh.planar_face_lengths, mesh.planar_cell_areas
+    else:
+        projections, volume = np.asarray(mesh._areaProjections, dtype=float), fc.volume
     out = []
     for k in range(2):
-        vals = np.r_[projections[k], -projections[k][inner]] / fc.volume[rows]
+        vals = np.r_[projections[k], -projections[k][inner]] / volume[rows]
         out.append((sp.csr_matrix((vals, (rows, cols)), shape=(n, faces.size)) @ interp).tocsr())
     return out[0], out[1]
+
+
+def face_gradient_operator(mesh) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """FiPy's face gradient ``CellVariable.faceGrad`` (without constraints) as two sparse matrices (1/m).
+
+    ``faceGrad v = (Fx @ v, Fy @ v)`` over the faces: the difference of the
+    two cells over their distance along the face normal (zero on a boundary
+    face), plus the tangential part of the mean of the two cells' gradients,
+    which are those of :func:`gauss_gradient_operator`. On a planar mesh this
+    is FiPy's ``faceGrad``; on an :class:`AxisymmetricGmsh2D` it is the face
+    gradient in the (r, z) plane, where FiPy's carries the ``v / r`` of its
+    cell gradient into the tangential part.
+    """
+    if mesh.dim != 2:
+        raise ValueError(f"face_gradient_operator needs a 2D mesh, got dim = {mesh.dim}")
+    n, faces = mesh.numberOfCells, np.arange(mesh.numberOfFaces)
+    id1, id2 = (np.asarray(ids) for ids in mesh._adjacentCellIDs)
+    ones = np.ones(faces.size)
+    pick1 = sp.csr_matrix((ones, (faces, id1)), shape=(faces.size, n))
+    pick2 = sp.csr_matrix((ones, (faces, id2)), shape=(faces.size, n))
+    normal_part = sp.diags(1.0 / np.asarray(mesh._cellDistances, dtype=float)) @ (pick2 - pick1)
+    mean = 0.5 * (pick1 + pick2)
+    gx, gy = gauss_gradient_operator(mesh)
+    normals = np.asarray(mesh._orientedFaceNormals, dtype=float)
+    tangents = np.asarray(mesh._faceTangents1, dtype=float)
+    along = sp.diags(tangents[0]) @ mean @ gx + sp.diags(tangents[1]) @ mean @ gy
+    return tuple((sp.diags(normals[k]) @ normal_part + sp.diags(tangents[k]) @ along).tocsr() for k in range(2))
 
 
 def planar_face_lengths(mesh) -> np.ndarray:

@@ -92,7 +92,7 @@ import numpy as np
 from ..core.fields import FieldRegistry
 from ..core.registry import Param
 from ..core.submodel import Submodel, fraction_bounds_problem
-from ..geometry.mesh import face_cells, gauss_gradient_operator
+from ..geometry.mesh import face_cells, face_gradient_operator, gauss_gradient_operator
 from .domain import DENSITY_PARAMS, BlendedDensity, check_density_pair
 from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
 from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
@@ -243,7 +243,10 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self._normals, self._area, self._volume = fc.normals, fc.area, fc.volume
         self._xf = np.asarray(m.faceCenters.value)
         self._xc = np.asarray(m.cellCenters.value)
+        # cell and face gradients in the plane of the mesh (on axisymmetric meshes FiPy's own carry a
+        # spurious phi / r in the radial part, see gauss_gradient_operator)
         self._grad_op = gauss_gradient_operator(m)
+        self._face_grad_op = face_gradient_operator(m)
         self.h = cell_sizes(m)
         self.epsilon = self.p["epsilon_factor"] * self.h  # m, per cell
 
@@ -257,10 +260,10 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
             self.density.provide(self.phi, fields, self.name)
 
         # work variables of the FiPy equations. fipy_terms = False (default): the explicit advection
-        # stage self._advect is evaluated directly (the same update, without a diagonal solve, the
-        # high-order gradient by its sparse operator) and the re-initialisation's upwind fluxes are
-        # one FaceFluxTerm; True: FiPy's own terms and gradient variable
-        # (tests/physics/test_level_set.py checks that both agree to round-off)
+        # stage self._advect is evaluated directly (the same update, without a diagonal solve) and the
+        # re-initialisation's upwind fluxes are one FaceFluxTerm; True: FiPy's own terms
+        # (tests/physics/test_level_set.py checks that both agree to round-off). Either way the
+        # gradients are the sparse operators above
         self.fipy_terms = False
         self._stage = fp.CellVariable(mesh=m, name="phi_stage", value=self.phi.value, hasOld=True)
         self._u_inner = fp.FaceVariable(mesh=m, rank=1, value=np.zeros((2, m.numberOfFaces)))
@@ -322,10 +325,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         return (np.asarray(self.face_velocity.value) * self._normals).sum(axis=0) * self._area
 
     def _gradient(self, values: np.ndarray) -> np.ndarray:
-        """FiPy's cell gradient of ``values`` (1/m): its sparse operator, or FiPy's variable with ``fipy_terms``."""
-        if self.fipy_terms:
-            self._stage.setValue(values)
-            return np.asarray(self._stage.grad.value)
+        """Cell gradient of ``values`` (1/m), :func:`~fipyseg.geometry.mesh.gauss_gradient_operator`."""
         return np.vstack([self._grad_op[0] @ values, self._grad_op[1] @ values])
 
     def _fct_stage(self, start: np.ndarray, flux: np.ndarray, dt: float) -> tuple[np.ndarray, float, float]:
@@ -447,10 +447,10 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         inner, i0, i1 = self._interior, self._id0, self._id1
         if self.p["reinit_normal"] == "distance":
             q = np.clip(start, 1e-12, 1.0 - 1e-12)
-            self._stage.setValue(self.epsilon * np.log(q / (1.0 - q)))
+            level = self.epsilon * np.log(q / (1.0 - q))
         else:
-            self._stage.setValue(start)
-        fg = np.asarray(self._stage.faceGrad.value)
+            level = start
+        fg = np.vstack([self._face_grad_op[0] @ level, self._face_grad_op[1] @ level])
         self._stage.setValue(start)
         mag = np.hypot(*fg)
         tiny = 1e-12 / float(self.h.min())

@@ -324,17 +324,29 @@ def test_types():
 
 
 @pytest.mark.parametrize("case", [("short-funnel", False), ("short-funnel", True)], ids=case_id)
-def test_gauss_gradient_operator_is_fipys_gradient(meshes, case):
-    """The sparse gradient operator gives FiPy's ``grad`` to round-off, planar and axisymmetric."""
-    from fipyseg.geometry.mesh import gauss_gradient_operator
+def test_gradient_operators_are_fipys_gradients_in_the_plane(meshes, case):
+    """The cell and face gradient operators give FiPy's ``grad`` and ``faceGrad`` of the planar mesh.
 
-    m = meshes[case].mesh
+    On the axisymmetric mesh the reference is FiPy on the same file read as a planar mesh: FiPy's
+    own gradients there add v / r to the radial part (FiPy issue #547), the operators do not.
+    """
+    from fipyseg.geometry.mesh import face_gradient_operator, gauss_gradient_operator
+
+    sm = meshes[case]
+    m = sm.mesh
+    plane = fp.Gmsh2D(str(sm.msh_path)) if case[1] else m
     x, y = np.asarray(m.cellCenters.value)
     rng = np.random.default_rng(7)
+    gx, gy = gauss_gradient_operator(m)
+    fx, fy = face_gradient_operator(m)
     for values in (rng.random(m.numberOfCells), 3.0 * x - 2.0 * y + 1.0):
-        v = fp.CellVariable(mesh=m, value=values)
-        gx, gy = gauss_gradient_operator(m)
-        ref = np.asarray(v.grad.value)
-        # round-off of a sum of face terms of size |v| A / V: bounded relative to their sum
-        scale = max(abs(g).sum(axis=1).max() for g in (gx, gy)) * np.abs(values).max()
-        assert np.abs(np.vstack([gx @ values, gy @ values]) - ref).max() <= 1e-14 * scale
+        v = fp.CellVariable(mesh=plane, value=values)
+        for (ox, oy), ref in (((gx, gy), v.grad.value), ((fx, fy), v.faceGrad.value)):
+            # round-off of a sum of face terms of size |v| A / V: bounded relative to their sum
+            scale = max(abs(g).sum(axis=1).max() for g in (ox, oy)) * np.abs(values).max()
+            assert np.abs(np.vstack([ox @ values, oy @ values]) - np.asarray(ref)).max() <= 1e-14 * scale
+    one = np.ones(m.numberOfCells)
+    for op in (gx, gy, fx, fy):
+        assert np.abs(op @ one).max() <= 1e-14 * abs(op).sum(axis=1).max()
+    if case[1]:
+        assert np.abs(np.asarray(fp.CellVariable(mesh=m, value=one).grad.value)[0]).max() > 100.0  # FiPy's: 1/r

@@ -14,7 +14,7 @@ import pytest
 
 from fipyseg.core.fields import FieldRegistry
 from fipyseg.errors import SceneError
-from fipyseg.geometry import RectangleGeometry, make_mesh
+from fipyseg.geometry import RectangleGeometry, make_mesh, preset_geometry
 from fipyseg.physics import ConservativeLevelSet, FixedDomain, PrescribedFlow
 from fipyseg.physics.level_set import slotted_disk_distance
 from fipyseg.scene import load_scene
@@ -105,6 +105,37 @@ def test_fitted_diffusion_keeps_the_profile_steady(tmp_path):
     # contour area 0.15 % against 6.4 % (the plain scheme widens the profile to about 2 eps)
     assert change["fitted"]["shape_error_l1"] < 1e-3 < 9e-3 < change["plain"]["shape_error_l1"]
     assert change["fitted"]["area_error_contour"] < 3e-3 < 3e-2 < change["plain"]["area_error_contour"]
+
+
+@pytest.mark.parametrize("axisymmetric", [False, True], ids=["planar", "axi"])
+def test_reinitialisation_keeps_a_silo_bed_at_rest(tmp_path, axisymmetric):
+    """Re-initialising a flat bed at rest over and over leaves the bed full and the surface in place.
+
+    The normal comes from the face gradient in the plane of the mesh. FiPy's own face gradient adds
+    phi / r to the radial part on axisymmetric meshes (FiPy issue #547), which weakened the
+    compression next to the axis. Measured on this coarse mesh after 300 re-initialisations of 2
+    pseudo-steps, 20 mm and more below the surface: phi changed by at most 9.1e-4 planar and 1.2e-3
+    axisymmetric (0.39 with FiPy's gradient, phi down to 0.61 next to the axis); the change of phi
+    V over the whole mesh was 0.39 % and 0.47 % of the bed (6.0 % with FiPy's gradient).
+    """
+    geometry = preset_geometry("short-funnel", "coarse", axisymmetric=True if axisymmetric else None)
+    silo = make_mesh(geometry, tmp_path)
+    fields = FieldRegistry(silo)
+    flow = PrescribedFlow(**PrescribedFlow.resolve_params({"kind": "rest"}, "flow"))
+    flow.setup(silo, fields, {})
+    fill = 0.08
+    ls = ConservativeLevelSet(fill_height=fill)
+    ls.setup(silo, fields, {})
+    ls.link()
+    phi = ls.phi_initial
+    for _ in range(300):
+        phi = ls.reinitialise(phi, 2)
+    y = np.asarray(silo.mesh.cellCenters.value)[1]
+    deep = y < fill - 0.02
+    assert deep.sum() > 200
+    assert np.abs(phi - ls.phi_initial)[deep].max() < 5e-3
+    assert float(((phi - ls.phi_initial) * ls._volume).sum()) == pytest.approx(0.0, abs=1e-13 * ls.initial_volume)
+    assert float((np.abs(phi - ls.phi_initial) * ls._volume).sum()) < 1e-2 * ls.initial_volume
 
 
 def test_initial_shapes(tmp_path):

@@ -73,7 +73,7 @@ def test_sheared_column(run_scene_quiet, percolation, k_law):
 def test_converging_hopper(run_scene_quiet, percolation, k_law, axisymmetric, advection):
     geometry = f"geometry.axisymmetric={str(axisymmetric).lower()}"
     # the limited scheme's deferred correction converges linearly: with inverse_square on the cone
-    # a step took a median 5 sweeps and up to 33 (Newton with upwind: 3), so it gets a larger budget
+    # a step took a median 6.5 sweeps and up to 32 (Newton with upwind: 3), so it gets a larger budget
     sweeps = "time.max_sweeps=80" if advection != "upwind" else "time.max_sweeps=40"
     run = run_scene_quiet(
         "hopper-sector",
