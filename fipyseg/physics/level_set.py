@@ -39,8 +39,10 @@ included):
   ``|n_hat . n_f| A phi_from (1 - phi_to)`` from the cell n_hat points away
   from to the one it points to (monotone, vanishes at phi = 0 and 1); n_hat
   is frozen at the start of each re-initialisation (Olsson, Kreiss & Zahedi
-  2007) from FiPy's face gradient of phi (``reinit_normal = "phi"``) or of
-  the mapped distance ``eps ln(phi / (1 - phi))`` (``"distance"``). Each
+  2007) from the face gradient of phi (``reinit_normal = "phi"``) or of
+  the mapped distance ``eps ln(phi / (1 - phi))`` (``"distance"``): FiPy's
+  ``faceGrad`` formula, with the cell gradient in the (r, z) plane on
+  axisymmetric meshes (:func:`~fipyseg.geometry.mesh.face_gradient_operator`). Each
   pseudo-step is solved by Newton's method (``reinit_iterations``): the
   linearisation ``(1 - b*) a - a* b + a* b*`` of ``a (1 - b)`` is two FiPy
   ``UpwindConvectionTerm`` (one carrying phi_from forward, one phi_to
