@@ -131,13 +131,13 @@ def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
 
 
 def test_axisymmetric_funnel_flow_outlet_runs_coarse_first_and_fines_last(tmp_path_factory):
-    # MODEL.md §6, finding 1, in the cylindrical silo the paper modelled: the fines percolate out of
+    # MODEL.md §6, finding 1, in the cylindrical silo of the experiments: the fines percolate out of
     # the crater's flowing surface layer into the resting bed below it and gather above the hopper
     # wall, so the surface material that feeds the outlet is coarse; the trapped fines leave last.
     # measured (497 cells, 20236 steps to 95 %, 193 s, t = 73.8 s): 1.21 0.91 0.81 0.70 0.63 0.59
     # 0.57 0.56 0.52 0.59 0.65 0.72 0.73 0.51 0.89 2.14 2.37; stagnant share 0.757 (planar 0.177).
-    # The first sample still holds the material first above the outlet (1.08 at the default
-    # resolution, from the first 2.5 %)
+    # The first sample still holds the material first above the outlet; its excess shrinks with
+    # the mesh (1.08 default, 1.02 fine)
     out, s = _run(tmp_path_factory, "short-funnel-r4.3-w0.20", "geometry.axisymmetric=true", "output.fields=false")
     assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
     assert s["solids_conservation_error"] < 1e-10 and s["fines_conservation_error"] < 1e-10

@@ -115,8 +115,8 @@ def test_reinitialisation_keeps_a_silo_bed_at_rest(tmp_path, axisymmetric):
     phi / r to the radial part on axisymmetric meshes (FiPy issue #547), which weakened the
     compression next to the axis. Measured on this coarse mesh after 300 re-initialisations of 2
     pseudo-steps, 20 mm and more below the surface: phi changed by at most 9.1e-4 planar and 1.2e-3
-    axisymmetric (0.39 with FiPy's gradient, phi down to 0.61 next to the axis); the change of phi
-    V over the whole mesh was 0.39 % and 0.47 % of the bed (6.0 % with FiPy's gradient).
+    axisymmetric (0.39 with FiPy's gradient, phi down to 0.61 next to the axis); the integral of
+    |phi - phi_0| over the mesh was 0.39 % and 0.47 % of the bed's volume (6.0 % with FiPy's).
     """
     geometry = preset_geometry("short-funnel", "coarse", axisymmetric=True if axisymmetric else None)
     silo = make_mesh(geometry, tmp_path)
