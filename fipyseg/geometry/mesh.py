@@ -62,6 +62,12 @@ class AxisymmetricGmsh2D(fp.Gmsh2D):
     keeps the total volume exact (Pappus) where the vertex average would
     not.  Face areas ``r_face * length`` are exact for straight faces.
 
+    FiPy's ``CellVariable.grad`` and ``faceGrad`` on this mesh sum the
+    r-weighted areas over the r-weighted volumes and so add ``v / r`` to the
+    radial part (FiPy issue #547); use :func:`gauss_gradient_operator` and
+    :func:`face_gradient_operator`, which give the gradient in the (r, z)
+    plane. FiPy's divergence-form terms (diffusion, convection) are right.
+
     Parameters
     ----------
     arg : str
@@ -197,27 +203,30 @@ def gauss_gradient_operator(mesh) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     return out[0], out[1]
 
 
-def face_gradient_operator(mesh) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+def face_gradient_operator(
+    mesh, cell_gradient: tuple[sp.csr_matrix, sp.csr_matrix] | None = None
+) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     """FiPy's face gradient ``CellVariable.faceGrad`` (without constraints) as two sparse matrices (1/m).
 
     ``faceGrad v = (Fx @ v, Fy @ v)`` over the faces: the difference of the
     two cells over their distance along the face normal (zero on a boundary
     face), plus the tangential part of the mean of the two cells' gradients,
-    which are those of :func:`gauss_gradient_operator`. On a planar mesh this
-    is FiPy's ``faceGrad``; on an :class:`AxisymmetricGmsh2D` it is the face
-    gradient in the (r, z) plane, where FiPy's carries the ``v / r`` of its
-    cell gradient into the tangential part.
+    which are those of :func:`gauss_gradient_operator` (pass them as
+    ``cell_gradient`` if they are at hand). On a planar mesh this is FiPy's
+    ``faceGrad``; on an :class:`AxisymmetricGmsh2D` it is the face gradient
+    in the (r, z) plane, where FiPy's carries the ``v / r`` of its cell
+    gradient into the tangential part.
     """
     if mesh.dim != 2:
         raise ValueError(f"face_gradient_operator needs a 2D mesh, got dim = {mesh.dim}")
+    fc = face_cells(mesh)
     n, faces = mesh.numberOfCells, np.arange(mesh.numberOfFaces)
-    id1, id2 = (np.asarray(ids) for ids in mesh._adjacentCellIDs)
     ones = np.ones(faces.size)
-    pick1 = sp.csr_matrix((ones, (faces, id1)), shape=(faces.size, n))
-    pick2 = sp.csr_matrix((ones, (faces, id2)), shape=(faces.size, n))
-    normal_part = sp.diags(1.0 / np.asarray(mesh._cellDistances, dtype=float)) @ (pick2 - pick1)
-    mean = 0.5 * (pick1 + pick2)
-    gx, gy = gauss_gradient_operator(mesh)
+    pick0 = sp.csr_matrix((ones, (faces, fc.id0)), shape=(faces.size, n))
+    pick1 = sp.csr_matrix((ones, (faces, fc.id1)), shape=(faces.size, n))
+    normal_part = sp.diags(1.0 / np.asarray(mesh._cellDistances, dtype=float)) @ (pick1 - pick0)
+    mean = 0.5 * (pick0 + pick1)
+    gx, gy = cell_gradient if cell_gradient is not None else gauss_gradient_operator(mesh)
     normals = np.asarray(mesh._orientedFaceNormals, dtype=float)
     tangents = np.asarray(mesh._faceTangents1, dtype=float)
     along = sp.diags(tangents[0]) @ mean @ gx + sp.diags(tangents[1]) @ mean @ gy

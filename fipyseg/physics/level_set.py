@@ -248,7 +248,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         # cell and face gradients in the plane of the mesh (on axisymmetric meshes FiPy's own carry a
         # spurious phi / r in the radial part, see gauss_gradient_operator)
         self._grad_op = gauss_gradient_operator(m)
-        self._face_grad_op = face_gradient_operator(m)
+        self._face_grad_op = face_gradient_operator(m, self._grad_op)
         self.h = cell_sizes(m)
         self.epsilon = self.p["epsilon_factor"] * self.h  # m, per cell
 
