@@ -119,6 +119,29 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     assert 0.15 < mean < 0.3
 
 
+@pytest.mark.parametrize("axisymmetric", [False, True], ids=["planar", "axi"])
+def test_free_slip_mass_flow_outlet_is_the_percolation_lead_of_a_radial_flow(tmp_path_factory, axisymmetric):
+    # With (effectively) free-slip walls the hopper's flow is Jenike's radial field, and the outlet
+    # follows the ideal model of fipyseg.verification.radial_lead while the fines come from the
+    # hopper's initial content. measured (coarse; the paper's K): planar 1.17, 1.12, 1.10 ... within
+    # 0.0030 of the model over its 10 samples (default mesh 0.0038), axi (55 mL samples) 1.23, 1.16,
+    # 1.14 ... within 0.0049 over 8; K = -2.0, ratio 1.9 and omega0 = 0.05 (planar) within 0.0015,
+    # 0.0019 and 0.0064. Later samples leave the model (up to 0.25: the flat surface descends
+    # through the radial field, which the model does not follow).
+    from fipyseg.verification import radial_lead_for_scene
+
+    sets = ["flow.slip_length=1.0", "output.fields=false", f"geometry.axisymmetric={str(axisymmetric).lower()}"]
+    out, s = _run(tmp_path_factory, "short-mass-r4.3-w0.20", *sets)
+    assert s["fraction_discharged"] >= 0.95 and s["stagnant_fraction_25"] < 0.05
+    rows = _outlet(out)
+    edges = np.array([r["mass_discharged"] for r in rows])
+    ideal = radial_lead_for_scene(_scene_toml(out), edges)
+    n = ideal.radial_samples
+    assert n >= 8 and ideal.normalized_fines[0] > 1.15  # the comparison covers a strong lead
+    y = np.array([r["normalized_fines"] for r in rows[:n]])
+    np.testing.assert_allclose(y, ideal.normalized_fines[:n], atol=0.02)
+
+
 def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
     # MODEL.md §6, finding 3 (the part reproduced): once the material first above the outlet has
     # left, the outlet runs short of fines while fines gather in the stagnant zones, and they come
