@@ -28,7 +28,9 @@ Assumptions (what makes the model ideal): smooth walls (no wall shear
 layer), the radial field throughout the hopper, no shear in the bin or at
 the free surface, the percolation along the streamlines (vertical
 percolation has the radial component cos a >= cos alpha, 0.966 at 15
-degrees), and small segregation (``1 - omega`` taken at omega0). It is a
+degrees), small segregation (``1 - omega`` taken at omega0), and the
+hopper's volume taken between the arcs through the edges of the outlet and
+of the bin (the flat outlet and hopper top cut it slightly). It is a
 reference for the coupled discharge with free-slip walls, not for the
 paper's partial slip.
 """
@@ -64,9 +66,13 @@ class RadialLeadCurve:
         return int(np.count_nonzero(self.mass_discharged <= self.hopper_fraction - self.tail_fraction))
 
 
-def percolation_length(k: float, d_fine: float, d_coarse: float, omega0: float) -> float:
-    """``-K d_c (1 - omega0)(1 - d_f/d_c)`` (m): percolation speed per unit shear rate at omega0."""
-    return -k * d_coarse * (1.0 - omega0) * (1.0 - d_fine / d_coarse)
+def percolation_length(k_value: float, d_fine: float, d_coarse: float, omega0: float) -> float:
+    """``-K d_c (1 - omega0)(1 - d_f/d_c)`` (m): the combined model's percolation speed per unit shear rate.
+
+    ``k_value`` is the constant K (-, negative: fines move down), the
+    diameters are in m, ``omega0`` is the fines fraction (-).
+    """
+    return -k_value * d_coarse * (1.0 - omega0) * (1.0 - d_fine / d_coarse)
 
 
 def radial_lead_outlet_curve(
@@ -98,7 +104,8 @@ def radial_lead_outlet_curve(
         Cone and cylinder instead of wedge and slab.
     sample_edges
         Cumulative fractions of the initial volume at the ends of the samples
-        (increasing, in (0, 1]); default 18 equal samples up to 95 %.
+        (increasing, in (0, 1]); default the first 17 of 18 equal samples,
+        those of a planar run stopped at 95 % discharged.
 
     Returns
     -------
@@ -121,8 +128,6 @@ def radial_lead_outlet_curve(
             return (r**3 - r_out**3) / 3.0
 
         def lead(r: float) -> float:
-            if b == 0.0:
-                return 0.0
             return b * ((r**2 - r_out**2) / 2.0 - b * (r - r_out) + b**2 * math.log((r + b) / (r_out + b)))
 
         def radius(v: float) -> float:
@@ -135,7 +140,7 @@ def radial_lead_outlet_curve(
             return (r**2 - r_out**2) / 2.0
 
         def lead(r: float) -> float:
-            return b * ((r - r_out) - b * math.log((r + b) / (r_out + b))) if b else 0.0
+            return b * ((r - r_out) - b * math.log((r + b) / (r_out + b)))
 
         def radius(v: float) -> float:
             return math.sqrt(2.0 * v + r_out**2)
