@@ -119,27 +119,39 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     assert 0.15 < mean < 0.3
 
 
-@pytest.mark.parametrize("axisymmetric", [False, True], ids=["planar", "axi"])
-def test_free_slip_mass_flow_outlet_is_the_percolation_lead_of_a_radial_flow(tmp_path_factory, axisymmetric):
+@pytest.mark.parametrize(
+    ("case", "axisymmetric", "whole"),
+    [
+        ("short-mass-r4.3-w0.20", False, False),
+        ("short-mass-r4.3-w0.20", True, False),
+        ("tall-mass-r4-w0.20", False, True),
+    ],
+    ids=["short-planar", "short-axi", "tall-planar"],
+)
+def test_free_slip_mass_flow_outlet_is_the_percolation_lead_of_a_radial_flow(
+    tmp_path_factory, case, axisymmetric, whole
+):
     # With (effectively) free-slip walls the hopper's flow is Jenike's radial field, and the outlet
     # follows the ideal model of fipyseg.verification.radial_lead while the fines come from the
-    # hopper's initial content. measured (coarse; the paper's K): planar 1.17, 1.12, 1.10 ... within
-    # 0.0030 of the model over its 10 samples (default mesh 0.0038), axi (55 mL samples) 1.23, 1.16,
-    # 1.14 ... within 0.0049 over 8; K = -2.0, ratio 1.9 and omega0 = 0.05 (planar) within 0.0015,
-    # 0.0019 and 0.0064. Later samples leave the model (up to 0.25: the flat surface descends
-    # through the radial field, which the model does not follow).
+    # hopper's initial content. measured (coarse; the paper's K): short planar 1.17, 1.12, 1.10 ...
+    # within 0.0030 of the model over its 10 samples (default mesh 0.0038), short axi (55 mL samples)
+    # 1.23, 1.16, 1.14 ... within 0.0049 over 8; K = -2.0, ratio 1.9 and omega0 = 0.05 (short planar)
+    # within 0.0015, 0.0019 and 0.0064. Later samples of the short silo leave the model (up to 0.25:
+    # the flat surface descends through the radial field, which the model does not follow). The tall
+    # silo's bin holds 79 % of the fill, which leaves as the model's plug: 1.12, 1.06, 1.05, 1.03,
+    # 1.01, then 1.00 ... 0.98, within 0.016 of the model over all 17 samples.
     from fipyseg.verification import radial_lead_for_scene
 
     sets = ["flow.slip_length=1.0", "output.fields=false", f"geometry.axisymmetric={str(axisymmetric).lower()}"]
-    out, s = _run(tmp_path_factory, "short-mass-r4.3-w0.20", *sets)
+    out, s = _run(tmp_path_factory, case, *sets)
     assert s["fraction_discharged"] >= 0.95 and s["stagnant_fraction_25"] < 0.05
     rows = _outlet(out)
     edges = np.array([r["mass_discharged"] for r in rows])
     ideal = radial_lead_for_scene(_scene_toml(out), edges)
-    n = ideal.radial_samples
-    assert n >= 8 and ideal.normalized_fines[0] > 1.15  # the comparison covers a strong lead
+    n = len(rows) if whole else ideal.radial_samples
+    assert n >= 8 and ideal.normalized_fines[0] > 1.1  # the comparison covers a strong lead
     y = np.array([r["normalized_fines"] for r in rows[:n]])
-    np.testing.assert_allclose(y, ideal.normalized_fines[:n], atol=0.02)
+    np.testing.assert_allclose(y, ideal.normalized_fines[:n], atol=0.03 if whole else 0.02)  # 0.016 and 0.0049 measured
 
 
 def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
