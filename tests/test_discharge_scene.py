@@ -119,6 +119,18 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     assert 0.15 < mean < 0.3
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="MODEL.md §6 finding 2 is not reproduced at the paper's K (docs/theory.rst, where the mass-flow "
+    "deviation comes from): the wall layers and the converging flow's lead send the fines ahead",
+)
+def test_mass_flow_outlet_stays_within_15_percent_of_omega0_after_the_first_sample(mass):
+    # measured (coarse): 1.31, 1.26, 1.20 ... 0.79, 0.66, 0.45; strict: a model that reproduces the
+    # finding turns this into a failure, to be moved to the passing tests
+    y = np.array([r["normalized_fines"] for r in _outlet(mass[0])])
+    assert np.max(np.abs(y[1:] - 1.0)) <= 0.15
+
+
 @pytest.mark.parametrize(
     ("case", "axisymmetric", "whole"),
     [
