@@ -177,6 +177,18 @@ def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
     assert max(y[-2:]) > 1.2 and max(y[-2:]) > middle + 0.5
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="MODEL.md §6 finding 1 (coarse first) holds in the cylinder, not in the planar slice, which the "
+    "real outlet speed flows far more (docs/theory.rst, the cylindrical silos)",
+)
+def test_planar_funnel_flow_outlet_runs_coarse_first(funnel):
+    # measured (coarse): 1.41, 1.17, 1.11, 1.08, 1.04, then 0.90 ...; strict: a planar model that gives
+    # the paper's coarse start turns this into a failure
+    y = [r["normalized_fines"] for r in _outlet(funnel[0])]
+    assert y[0] < 1.0 and max(y[1:5]) < 0.95
+
+
 def test_axisymmetric_funnel_flow_outlet_runs_coarse_first_and_fines_last(tmp_path_factory):
     # MODEL.md §6, finding 1, in the cylindrical silo of the experiments: the fines percolate out of
     # the crater's flowing surface layer into the resting bed below it and gather above the hopper
