@@ -27,6 +27,7 @@ import numpy as np
 from .core.registry import Param
 from .errors import SceneError
 from .geometry.presets import preset_info
+from .geometry.shapes import SiloGeometry
 
 #: Table 1 of the paper: (d_fine, d_coarse) in m and the bulk density (kg/m^3)
 GLASS_BEADS = {"1.9": (1.16e-3, 2.24e-3), "4.3": (0.521e-3, 2.24e-3)}
@@ -310,15 +311,19 @@ def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
         "worst_flow_residual_ratio": run.manager.stats.worst_flow_residual_ratio,
         "outlet": summary_of_samples(rows),
         "wall_fines_ratio_25": None,
+        "hopper_wall_fines_ratio_25": None,
     }
     snap = snaps.taken.get(snaps.key(WALL_RATIO_FRACTION))  # the snapshot at 25 % discharged
     if snap is not None and "omega" in snap:
         mesh = run.manager.mesh
         wall = np.zeros(mesh.mesh.numberOfCells, dtype=bool)
         wall[np.asarray(mesh.mesh.faceCellIDs[0])[mesh.boundaries["wall"]]] = True
-        out["wall_fines_ratio_25"] = wall_fines_ratio(
-            np.asarray(snap["omega"]), np.asarray(snap["phi"]), np.asarray(mesh.mesh.cellVolumes), wall
-        )
+        fields = (np.asarray(snap["omega"]), np.asarray(snap["phi"]), np.asarray(mesh.mesh.cellVolumes))
+        out["wall_fines_ratio_25"] = wall_fines_ratio(*fields, wall)
+        geo = run.scene.geometry
+        if isinstance(geo, SiloGeometry):  # the inclined walls only: cell centres below the top of the hopper
+            below = np.asarray(mesh.mesh.cellCenters.value[1]) < geo.hopper_height
+            out["hopper_wall_fines_ratio_25"] = wall_fines_ratio(*fields, wall & below)
     if figures and rows:
         from .output import plot_cell_field, plot_outlet_curve
 

@@ -68,6 +68,7 @@ def test_funnel_flow_forms_a_crater_empties_and_conserves(funnel):
     # MODEL.md §6, finding 1: fines gather at the hopper walls below the shear zones (measured:
     # the granular cells on the walls hold 1.55 times the mean fines fraction at 25 %)
     assert s["wall_fines_ratio_25"] > 1.1
+    assert s["hopper_wall_fines_ratio_25"] > 1.5  # 1.84 on the inclined walls only
     # the crater's walls avalanche (the Coulomb bound of the rheology): the silo empties, no stall
     assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
     assert s["discharge_time_s"] is not None
@@ -105,6 +106,7 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     # MODEL.md §6, finding 2: fines gather along the inclined walls (measured: 1.42 times the
     # mean fines fraction in the granular cells on the walls at 25 %)
     assert s["wall_fines_ratio_25"] > 1.3
+    assert s["hopper_wall_fines_ratio_25"] > 1.4  # 1.56 on the inclined walls only
     assert s["solids_conservation_error"] < 5e-3  # the bound; measured at round-off
     assert s["fines_conservation_error"] < 1e-4
     # nearly flat: the centre line falls less than twice as far as the wall (funnel flow: 10 times)
@@ -206,6 +208,9 @@ def test_axisymmetric_funnel_flow_outlet_runs_coarse_first_and_fines_last(tmp_pa
     assert y[0] < 1.3 and max(y[1:13]) < 0.95  # coarse from the second sample to 72 % discharged
     assert min(y) < 0.6
     assert min(y[-2:]) > 1.5  # the fines come out at the end
+    # the fines above the hopper wall at 25 % (measured: 1.28 on the inclined walls; 1.13 on all
+    # walls, diluted by the resting material on the cylinder's wall)
+    assert s["hopper_wall_fines_ratio_25"] > 1.15
 
 
 def _max_deviation(out, samples: int) -> float:
@@ -323,7 +328,7 @@ def test_maps_are_drawn_at_the_chosen_fractions(tmp_path_factory):
         assert {f"{name}_2.5.png", f"{name}_05.png"} <= figures
     assert not any(f.endswith(("_00.png", "_25.png")) for f in figures)
     # the 25 % snapshot behind the wall ratio is taken whatever maps are drawn: not reached here
-    assert s["wall_fines_ratio_25"] is None
+    assert s["wall_fines_ratio_25"] is None and s["hopper_wall_fines_ratio_25"] is None
     assert _scene_toml(out)["discharge"]["map_fractions"] == [0.025, 0.05]
 
 
