@@ -153,7 +153,9 @@ def test_free_slip_mass_flow_outlet_is_the_percolation_lead_of_a_radial_flow(
     # within 0.0015, 0.0019 and 0.0064. Later samples of the short silo leave the model (up to 0.25:
     # the flat surface descends through the radial field, which the model does not follow). The tall
     # silo's bin holds 79 % of the fill, which leaves as the model's plug: 1.12, 1.06, 1.05, 1.03,
-    # 1.01, then 1.00 ... 0.98, within 0.016 of the model over all 17 samples.
+    # 1.01, then 1.00 ... 0.98, within 0.016 of the model over all 17 samples. The bounds leave room
+    # for the model's own simplifications: the percolation is vertical, its radial part >= cos 15 deg
+    # = 0.966, which is worth up to 0.006 on a lead of 0.17; the coarse and default meshes agree to 0.001.
     from fipyseg.verification import radial_lead_for_scene
 
     sets = ["flow.slip_length=1.0", "output.fields=false", f"geometry.axisymmetric={str(axisymmetric).lower()}"]
@@ -165,7 +167,7 @@ def test_free_slip_mass_flow_outlet_is_the_percolation_lead_of_a_radial_flow(
     n = len(rows) if whole else ideal.radial_samples
     assert n >= 8 and ideal.normalized_fines[0] > 1.1  # the comparison covers a strong lead
     y = np.array([r["normalized_fines"] for r in rows[:n]])
-    np.testing.assert_allclose(y, ideal.normalized_fines[:n], atol=0.03 if whole else 0.02)  # 0.016 and 0.0049 measured
+    np.testing.assert_allclose(y, ideal.normalized_fines[:n], atol=0.03 if whole else 0.02)
 
 
 def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
