@@ -155,7 +155,7 @@ def test_free_slip_mass_flow_outlet_is_the_percolation_lead_of_a_radial_flow(
     # silo's bin holds 79 % of the fill, which leaves as the model's plug: 1.12, 1.06, 1.05, 1.03,
     # 1.01, then 1.00 ... 0.98, within 0.016 of the model over all 17 samples. The bounds leave room
     # for the model's own simplifications: the percolation is vertical, its radial part >= cos 15 deg
-    # = 0.966, which is worth up to 0.006 on a lead of 0.17; the coarse and default meshes agree to 0.001.
+    # = 0.966, which is worth up to 0.006 on a lead of 0.17 (the fine mesh: 0.0070, default 0.0038).
     from fipyseg.verification import radial_lead_for_scene
 
     sets = ["flow.slip_length=1.0", "output.fields=false", f"geometry.axisymmetric={str(axisymmetric).lower()}"]
