@@ -3,7 +3,7 @@
 Give finished mass-flow runs (``fipyseg run short-mass-... --out DIR``), each
 optionally as ``DIR=LABEL``, cut into the same samples. The ideal curve of
 :mod:`fipyseg.verification.radial_lead` (free-slip walls, Jenike's radial
-field, percolation at the first run's K) is computed for the first run's
+field, the first run's percolation at omega0) is computed for the first run's
 scene and samples. For example, the wall slip at the default resolution::
 
     .venv/bin/fipyseg run short-mass-r4.3-w0.20 --out runs/slip2
@@ -20,7 +20,6 @@ all samples, and the largest deviation from omega0 after the first sample.
 from __future__ import annotations
 
 import argparse
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -28,7 +27,9 @@ from typing import Any
 import numpy as np
 
 from fipyseg.discharge import read_outlet, sample_midpoints
+from fipyseg.errors import SceneError
 from fipyseg.output import OutletCurve, plot_outlet_curves
+from fipyseg.scene import load_scene
 from fipyseg.verification import RadialLeadCurve, radial_lead_for_scene
 
 
@@ -46,10 +47,10 @@ def compare(runs: Sequence[tuple[Path, str]]) -> tuple[RadialLeadCurve, list[dic
             raise SystemExit(f"{path}: no outlet.csv (not a finished discharge run)")
         samples = read_outlet(path / "outlet.csv")
         if ideal is None:
-            scene = tomllib.loads((path / "scene.toml").read_text())
             try:
+                scene = load_scene(str(path / "scene.toml"))
                 ideal = radial_lead_for_scene(scene, np.array([r[1] for r in samples]))
-            except ValueError as exc:
+            except (SceneError, ValueError) as exc:
                 raise SystemExit(f"{path}: {exc}") from None
         x, y = sample_midpoints(samples)
         n, m = ideal.radial_samples, min(len(y), ideal.normalized_fines.size)

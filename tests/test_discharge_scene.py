@@ -163,7 +163,7 @@ def test_free_slip_mass_flow_outlet_is_the_percolation_lead_of_a_radial_flow(
     assert s["fraction_discharged"] >= 0.95 and s["stagnant_fraction_25"] < 0.05
     rows = _outlet(out)
     edges = np.array([r["mass_discharged"] for r in rows])
-    ideal = radial_lead_for_scene(_scene_toml(out), edges)
+    ideal = radial_lead_for_scene(load_scene(str(out / "scene.toml")), edges)
     n = len(rows) if whole else ideal.radial_samples
     assert n >= 8 and ideal.normalized_fines[0] > 1.1  # the comparison covers a strong lead
     y = np.array([r["normalized_fines"] for r in rows[:n]])

@@ -69,38 +69,19 @@ def test_outlet_curves_example_compares_runs_sample_by_sample(tmp_path, capsys):
 
 
 def test_mass_flow_lead_example_compares_runs_with_the_ideal_radial_flow(tmp_path, capsys):
+    from fipyseg.scene import dump_toml, load_scene
     from fipyseg.verification import radial_lead_outlet_curve
 
     ex = _load("mass_flow_lead")
     silo = {"bin_width": 0.102, "hopper_half_angle": 15.0, "outlet_width": 0.025}
-    hopper = 0.5 * (0.102 - 0.025) / np.tan(np.radians(15.0))
-    scene = "\n".join(
-        [
-            "[geometry]",
-            'kind = "silo"',
-            "axisymmetric = false",
-            *(f"{k} = {v}" for k, v in silo.items()),
-            "[domain]",
-            'initial_shape = "flat"',
-            f"fill_height = {hopper + 0.06}",
-            "[mixture]",
-            "d_fine = 0.000521",
-            "d_coarse = 0.00224",
-            "omega0 = 0.2",
-            "[segregation]",
-            'percolation = "combined"',
-            'k_law = "constant"',
-            "[segregation.k_law_params]",
-            "value = -3.92",
-        ]
-    )
+    scene = dump_toml(load_scene("short-mass-r4.3-w0.20", resolution="coarse").data)  # a run's scene.toml
     ends = np.arange(1, 18) / 18
     k = 3.92 * 2.24e-3 * 0.8 * (1 - 0.521 / 2.24)  # -K d_c (1 - omega0)(1 - d_f/d_c), m
     exact = radial_lead_outlet_curve(k_length=k, fill_height=0.06, **silo).normalized_fines
     for name, ys in {"ideal": exact, "flat": np.ones(17)}.items():
         run = tmp_path / name
         run.mkdir()
-        (run / "scene.toml").write_text(scene + "\n")
+        (run / "scene.toml").write_text(scene)
         lines = ["sample,mass_discharged,fines_fraction,normalized_fines"]
         lines += [f"{i + 1},{e},{0.2 * y},{y}" for i, (e, y) in enumerate(zip(ends, ys, strict=True))]
         (run / "outlet.csv").write_text("\n".join(lines) + "\n")

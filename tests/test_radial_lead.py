@@ -8,11 +8,16 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
+from fipyseg.physics.klaws import ConstantKLaw
+from fipyseg.physics.mixture import Mixture
+from fipyseg.physics.percolation import CombinedPercolation, FanPercolation, HajraPercolation
+from fipyseg.scene import load_scene
 from fipyseg.verification import percolation_length, radial_lead_for_scene, radial_lead_outlet_curve
 
 # the short mass-flow silo (MODEL.md §6): 102 mm bin, 15 degrees, 25 mm outlet, 60 mm of fill above the cone
 SILO = {"bin_width": 0.102, "hopper_half_angle": 15.0, "outlet_width": 0.025, "fill_height": 0.06}
-K_PAPER = percolation_length(-3.92, 0.521e-3, 2.24e-3, 0.2)  # 5.39 mm
+MIXTURE = Mixture(d_fine=0.521e-3, d_coarse=2.24e-3, omega0=0.2)
+K_PAPER = percolation_length(CombinedPercolation(mixture=MIXTURE, k_law=ConstantKLaw(omega0=0.2, value=-3.92)), 0.2)
 
 
 @pytest.mark.parametrize("axisymmetric", [False, True], ids=["wedge", "cone"])
@@ -68,6 +73,15 @@ def test_the_excess_grows_with_k_and_the_cone_leads_more_than_the_wedge():
     assert paper.radial_samples == 10
 
 
+def test_percolation_length_is_the_models_speed_per_unit_shear_rate():
+    # -K d_c (1 - omega0)(1 - d_f/d_c) = 3.92 * 2.24 mm * 0.8 * 0.767 = 5.39 mm
+    assert K_PAPER == pytest.approx(3.92 * 2.24e-3 * 0.8 * (1 - 0.521 / 2.24), rel=1e-12)
+    fan = FanPercolation(mixture=MIXTURE)  # C_S d_f ln(d_c/d_f) (1 - omega0)
+    assert percolation_length(fan, 0.2) == pytest.approx(0.26 * 0.521e-3 * math.log(2.24 / 0.521) * 0.8, rel=1e-12)
+    with pytest.raises(ValueError, match="proportional to the shear rate"):
+        percolation_length(HajraPercolation(mixture=MIXTURE), 0.2)  # no shear dependence
+
+
 def test_bad_input_is_refused():
     with pytest.raises(ValueError, match="hopper_half_angle"):
         radial_lead_outlet_curve(k_length=K_PAPER, **{**SILO, "hopper_half_angle": 90.0})
@@ -75,16 +89,11 @@ def test_bad_input_is_refused():
         radial_lead_outlet_curve(k_length=K_PAPER, **{**SILO, "outlet_width": 0.2})
     with pytest.raises(ValueError, match="sample_edges"):
         radial_lead_outlet_curve(k_length=K_PAPER, sample_edges=[0.5, 0.4], **SILO)
-    scene = {
-        "geometry": {"kind": "silo", "axisymmetric": False, **{k: SILO[k] for k in SILO if k != "fill_height"}},
-        "segregation": {"percolation": "combined", "k_law": "linear", "k_law_params": {"value": -3.92}},
-        "mixture": {"d_fine": 0.521e-3, "d_coarse": 2.24e-3, "omega0": 0.2},
-        "domain": {"initial_shape": "flat", "fill_height": 0.2},
-    }
-    with pytest.raises(ValueError, match="constant K"):
-        radial_lead_for_scene(scene)
-    scene["segregation"]["k_law"] = "constant"
-    assert radial_lead_for_scene(scene).normalized_fines[0] > 1.1
-    scene["domain"]["fill_height"] = 0.1
+    # a scene: the preset's own K and fill give the curve of the direct call
+    scene = load_scene("short-mass-r4.3-w0.20", resolution="coarse")
+    direct = radial_lead_outlet_curve(k_length=K_PAPER, **SILO)
+    np.testing.assert_allclose(radial_lead_for_scene(scene).normalized_fines, direct.normalized_fines, rtol=1e-9)
+    with pytest.raises(ValueError, match="proportional to the shear rate"):
+        radial_lead_for_scene(load_scene("short-mass-r4.3-w0.20", ["segregation.percolation=hajra"], "coarse"))
     with pytest.raises(ValueError, match="below the top of the hopper"):
-        radial_lead_for_scene(scene)
+        radial_lead_for_scene(load_scene("short-mass-r4.3-w0.20", ["domain.fill_height=0.1"], "coarse"))

@@ -7,8 +7,9 @@ bin above it moves down as a plug. Such a flow shears at
 
     gamma_dot = sqrt(2 D:D) = c u / r,   c = 2 (wedge), 2 sqrt(3) (cone),
 
-so a percolation speed ``w = k gamma_dot`` (the combined model, MODEL.md
-eq. 8, linearised at omega0: ``k = -K d_c (1 - omega0)(1 - d_f/d_c)``, m)
+so a percolation speed ``w = k gamma_dot`` (a percolation model whose
+speed is proportional to the shear rate, linearised at omega0: for the
+combined model of MODEL.md eq. 8 ``k = -K d_c (1 - omega0)(1 - d_f/d_c)``, m)
 moves the fines of every parcel towards the outlet ahead of the bulk. A
 parcel starting at the radius R (from the apex) leaves when the volume
 ``V(R)`` below it has left; its fines leave earlier, when ``V(R) - L(R)``
@@ -38,12 +39,15 @@ paper's partial slip.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import brentq
+
+if TYPE_CHECKING:
+    from ..physics.percolation import PercolationModel
+    from ..scene import Scene
 
 
 @dataclass(frozen=True)
@@ -66,13 +70,19 @@ class RadialLeadCurve:
         return int(np.count_nonzero(self.mass_discharged <= self.hopper_fraction - self.tail_fraction))
 
 
-def percolation_length(k_value: float, d_fine: float, d_coarse: float, omega0: float) -> float:
-    """``-K d_c (1 - omega0)(1 - d_f/d_c)`` (m): the combined model's percolation speed per unit shear rate.
+def percolation_length(percolation: PercolationModel, omega0: float) -> float:
+    """Percolation speed per unit shear rate at omega0 (m): ``w_s / |gamma_dot| = q (1 - omega0)``.
 
-    ``k_value`` is the constant K (-, negative: fines move down), the
-    diameters are in m, ``omega0`` is the fines fraction (-).
+    For the combined model ``-K(omega0) d_c (1 - omega0)(1 - d_f/d_c)``.
+    Raises ValueError for a model whose speed is not proportional to the
+    shear rate (the ideal hopper needs that).
     """
-    return -k_value * d_coarse * (1.0 - omega0) * (1.0 - d_fine / d_coarse)
+    omega = np.array([omega0, omega0])
+    q1, q2 = (float(v) for v in percolation.rate(omega, np.array([1.0, 2.0])))
+    q0 = float(percolation.rate(omega[:1], np.zeros(1))[0])
+    if q0 != 0.0 or not math.isclose(q2, 2.0 * q1, rel_tol=1e-12, abs_tol=0.0):
+        raise ValueError(f"needs a percolation speed proportional to the shear rate ({percolation.name!r} is not)")
+    return q1 * (1.0 - omega0)
 
 
 def radial_lead_outlet_curve(
@@ -172,33 +182,35 @@ def radial_lead_outlet_curve(
     return RadialLeadCurve(edges, normalized, tail / total, v_hopper / total)
 
 
-def radial_lead_for_scene(scene: Mapping[str, Any], sample_edges: np.ndarray | None = None) -> RadialLeadCurve:
-    """:func:`radial_lead_outlet_curve` for a resolved silo scene (the ``scene.toml`` of a run).
+def radial_lead_for_scene(scene: Scene, sample_edges: np.ndarray | None = None) -> RadialLeadCurve:
+    """:func:`radial_lead_outlet_curve` for a silo scene (e.g. ``load_scene(RUN / "scene.toml")``).
 
-    Needs a ``silo`` geometry filled flat (``fill_height`` measured from the
-    outlet) to the top of its hopper or above, and the combined percolation
-    model with a constant K.
+    Needs a :class:`~fipyseg.geometry.shapes.SiloGeometry` filled flat
+    (``domain.fill_height`` measured from the outlet) to the top of its
+    hopper or above, and fines whose percolation speed is proportional to
+    the shear rate (its K law, if any, taken at omega0).
     """
-    geo, seg, dom = scene["geometry"], scene["segregation"], scene["domain"]
-    if geo.get("kind") != "silo":
-        raise ValueError(f"needs a silo geometry, got {geo.get('kind')!r}")
+    from ..geometry.shapes import SiloGeometry
+    from ..runner import build_segregation
+
+    geo, dom = scene.geometry, scene.data["domain"]
+    if not isinstance(geo, SiloGeometry):
+        raise ValueError(f"needs a silo geometry, got {type(geo).__name__}")
     if dom.get("initial_shape", "flat") != "flat" or dom.get("fill_height") is None:
         raise ValueError("needs a flat fill (domain.initial_shape = 'flat' with a fill_height)")
-    if seg.get("percolation") != "combined" or seg.get("k_law") != "constant":
-        raise ValueError("needs the combined percolation model with a constant K")
-    mix = scene["mixture"]
-    angle = float(geo["hopper_half_angle"])
-    hopper_height = 0.5 * (geo["bin_width"] - geo["outlet_width"]) / math.tan(math.radians(angle))
-    k = percolation_length(float(seg["k_law_params"]["value"]), mix["d_fine"], mix["d_coarse"], mix["omega0"])
-    fill = float(dom["fill_height"]) - hopper_height
+    species = build_segregation(scene)
+    if species is None:
+        raise ValueError("needs a scene with fines (segregation.model is 'none')")
+    top = geo.hopper_height  # m above the outlet
+    fill = float(dom["fill_height"]) - top
     if fill < 0.0:
-        raise ValueError(f"the fill ({dom['fill_height']} m) is below the top of the hopper ({hopper_height:.4g} m)")
+        raise ValueError(f"the fill ({dom['fill_height']} m) is below the top of the hopper ({top:.4g} m)")
     return radial_lead_outlet_curve(
-        k_length=k,
-        bin_width=float(geo["bin_width"]),
-        hopper_half_angle=angle,
-        outlet_width=float(geo["outlet_width"]),
+        k_length=percolation_length(species.percolation, scene.mixture.omega0),
+        bin_width=geo.bin_width,
+        hopper_half_angle=geo.hopper_half_angle,
+        outlet_width=geo.outlet_width,
         fill_height=fill,
-        axisymmetric=bool(geo["axisymmetric"]),
+        axisymmetric=geo.axisymmetric,
         sample_edges=sample_edges,
     )
