@@ -19,7 +19,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse that reports errors in one line with exit code 2."""
 
     def error(self, message: str) -> None:  # noqa: D102 - argparse API
-        sys.stderr.write(f"fipyseg: error: {message} (see fipyseg {self.prog.split()[-1]} --help)\n")
+        sys.stderr.write(f"fipyseg: error: {message} (see {self.prog} --help)\n")
         raise SystemExit(EXIT_USAGE)
 
 
@@ -237,7 +237,11 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fipyseg`` console script; returns the exit code."""
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # reported by the command's own parser, which names the command's help
+        commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        commands.choices[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         if args.command == "scenes":
             return _scenes()

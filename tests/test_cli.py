@@ -136,3 +136,19 @@ def test_console_script_exit_code_and_no_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip() == "fipyseg: error: mixture.omega0: must be in (0, 1), got 2"
     assert proc.stdout == ""
+
+
+@pytest.mark.parametrize(
+    ("argv", "hint"),
+    [
+        (["compare-data", "a", "b", "--out", "c"], "(see fipyseg compare-data --help)"),
+        (["run", "sheared-column", "--bogus"], "(see fipyseg run --help)"),
+        (["frobnicate"], "(see fipyseg --help)"),
+    ],
+)
+def test_usage_errors_point_to_the_help_of_the_command(capsys, argv, hint):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fipyseg: error:") and lines[0].endswith(hint), lines
