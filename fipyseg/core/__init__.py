@@ -1,9 +1,6 @@
 """The submodel framework: registries, fields, the sweep manager and observers.
 
-Importing it installs a faster ``setValue`` for FiPy's cell and face variables
-in serial runs (:mod:`fipyseg.core.serial_values`).
+The sweep manager marches with a faster ``setValue`` for FiPy's cell and face
+variables in serial runs (:mod:`fipyseg.core.serial_values`); importing the
+package leaves FiPy unchanged.
 """
-
-from . import serial_values
-
-serial_values.install()

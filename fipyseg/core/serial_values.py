@@ -13,12 +13,18 @@ step, and FiPy sets every old value too.
 mesh of a single process, skips the mapping and calls FiPy's
 ``MeshVariable.setValue`` directly (which copies the array, as before);
 every other case (other values, ``where`` masks with other values, parallel
-meshes) goes through FiPy's own method. It is installed when
-:mod:`fipyseg.core` is imported; :func:`uninstall` restores FiPy's methods.
+meshes) goes through FiPy's own method; :func:`uninstall` restores FiPy's
+methods. Importing fipyseg changes nothing in FiPy: the sweep manager holds
+the fast path only while it marches (:func:`fast_set_values`, re-entrant),
+and restores FiPy's methods when the run ends or fails, so FiPy code run in
+the same process outside a fipyseg run sees FiPy's own methods. The switch
+is process-wide while it is held (not per thread).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -27,6 +33,7 @@ from fipy.variables.faceVariable import FaceVariable
 from fipy.variables.meshVariable import MeshVariable
 
 _FIPY = {CellVariable: CellVariable.setValue, FaceVariable: FaceVariable.setValue}
+_HELD = [0]  # depth of nested fast_set_values blocks
 
 
 def _serial(mesh: Any) -> bool:
@@ -64,3 +71,19 @@ def uninstall() -> None:
 def installed() -> bool:
     """True if the fast path is in place."""
     return all(cls.setValue is not method for cls, method in _FIPY.items())
+
+
+@contextmanager
+def fast_set_values() -> Iterator[None]:
+    """Hold the fast path for the block (nested blocks share it); FiPy's methods come back after the
+    outermost block, also when it raises. A path installed before the block stays installed."""
+    own = _HELD[0] == 0 and not installed()
+    if own:
+        install()
+    _HELD[0] += 1
+    try:
+        yield
+    finally:
+        _HELD[0] -= 1
+        if own:
+            uninstall()

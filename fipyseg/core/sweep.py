@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import SceneError, TimeStepError
 from .fields import FieldRegistry
+from .serial_values import fast_set_values
 from .submodel import Submodel
 
 if TYPE_CHECKING:
@@ -303,7 +304,13 @@ class SweepManager:
 
         A step that fails is rolled back and retried with half the step when
         adaptive; otherwise (or below ``dt_min``) :class:`TimeStepError` is raised.
+        FiPy's ``setValue`` takes the serial fast path during the step
+        (:mod:`fipyseg.core.serial_values`).
         """
+        with fast_set_values():
+            return self._advance_one(dt)
+
+    def _advance_one(self, dt: float) -> float:
         while True:
             ok, sweeps, why = self._try_step(dt)
             if ok:
@@ -404,8 +411,14 @@ class SweepManager:
         there), at every time in ``output_times`` (hit exactly) and at
         ``t_end``; :meth:`on_step` after every step, after any output. An
         observer may end the run early with :meth:`request_stop`; its last
-        step is then an output time as well.
+        step is then an output time as well. FiPy's ``setValue`` takes the
+        serial fast path until the run returns or raises
+        (:mod:`fipyseg.core.serial_values`).
         """
+        with fast_set_values():
+            return self._run(t_end, output_times)
+
+    def _run(self, t_end: float, output_times: Sequence[float]) -> RunStats:
         start = self._run_start = time.perf_counter()
         pending = sorted(t for t in output_times if self.t < t < t_end) + [t_end]
         if self.time.adaptive:

@@ -6,6 +6,7 @@ import fipy as fp
 import numpy as np
 import pytest
 from fipy.variables.cellVariable import CellVariable
+from fipy.variables.faceVariable import FaceVariable
 
 from fipyseg.core import serial_values
 from fipyseg.geometry import make_mesh, preset_geometry
@@ -38,9 +39,68 @@ def _assign(var, rng, where=False):
     return value
 
 
-def test_fast_path_is_installed_and_equals_fipys_own(mesh):
-    assert serial_values.installed()
-    assert CellVariable.setValue is not serial_values._FIPY[CellVariable]
+def test_importing_fipyseg_leaves_fipy_unchanged():
+    import fipyseg.runner  # noqa: F401 - everything a run imports
+
+    assert not serial_values.installed()
+    assert CellVariable.setValue is serial_values._FIPY[CellVariable]
+    assert FaceVariable.setValue is serial_values._FIPY[FaceVariable]
+
+
+def test_the_fast_path_is_held_for_a_block_and_restored_after_it_even_on_error():
+    with serial_values.fast_set_values():
+        assert serial_values.installed()
+        with serial_values.fast_set_values():  # nested: shared
+            assert serial_values.installed()
+        assert serial_values.installed()
+    assert not serial_values.installed()
+    with pytest.raises(RuntimeError), serial_values.fast_set_values():
+        raise RuntimeError("a step failed")
+    assert not serial_values.installed()
+    serial_values.install()  # installed by hand before the block: the block leaves it installed
+    try:
+        with serial_values.fast_set_values():
+            pass
+        assert serial_values.installed()
+    finally:
+        serial_values.uninstall()
+
+
+def test_a_sweep_manager_holds_the_fast_path_while_it_marches(mesh):
+    from fipyseg.core.observers import Observer
+    from fipyseg.core.submodel import Submodel
+    from fipyseg.core.sweep import SweepManager, TimeControl
+
+    seen = []
+
+    class Decay(Submodel):
+        name = "decay"
+
+        def setup(self, mesh, fields, context):
+            self.x = fp.CellVariable(mesh=mesh, value=1.0, hasOld=True)
+
+        def begin_step(self, t, dt):
+            self.x.updateOld()
+
+        def sweep(self, dt):
+            seen.append(serial_values.installed())
+            self.x.setValue(np.asarray(self.x.old.value) / (1.0 + dt))
+            return 0.0
+
+    class Spy(Observer):
+        def on_step(self, run):
+            seen.append(serial_values.installed())
+
+    decay = Decay()
+    run = SweepManager(mesh, [decay], TimeControl(dt=0.1, adaptive=False), [Spy()])
+    run.run(0.3)
+    assert seen and all(seen) and not serial_values.installed()
+    run.advance_one(0.1)  # a step taken by hand (the benchmarks) holds it too
+    assert seen[-1] and not serial_values.installed()
+    assert np.allclose(decay.x.value, 1.1**-4)
+
+
+def test_fast_path_equals_fipys_own(mesh):
     results = []
     try:
         for fast in (True, False):
@@ -55,7 +115,7 @@ def test_fast_path_is_installed_and_equals_fipys_own(mesh):
                     out.append(np.array(var.value))
             results.append(out)
     finally:
-        serial_values.install()
+        serial_values.uninstall()
     for a, b in zip(*results, strict=True):
         assert np.array_equal(a, b)
     assert len(results[0]) == 8
@@ -63,15 +123,16 @@ def test_fast_path_is_installed_and_equals_fipys_own(mesh):
 
 def test_old_values_and_parallel_meshes_take_fipys_path(mesh, monkeypatch):
     var = fp.CellVariable(mesh=mesh, value=1.0, hasOld=True)
-    var.setValue(np.full(mesh.numberOfCells, 2.0))
-    var.updateOld()
-    assert np.all(var.old.value == 2.0)
     calls = []
     original = serial_values._FIPY[CellVariable]
     monkeypatch.setitem(serial_values._FIPY, CellVariable, lambda *a, **k: calls.append(1) or original(*a, **k))
-    serial_values.uninstall()
-    serial_values.install()  # rebuilt around the spy
+    serial_values.uninstall()  # the spy in FiPy's place
+    serial_values.install()  # and the fast path built around it
     try:
+        var.setValue(np.full(mesh.numberOfCells, 2.0))
+        var.updateOld()
+        assert np.all(var.old.value == 2.0)
+        calls.clear()
         var.setValue(np.zeros(mesh.numberOfCells))
         assert calls == []  # serial: the fast path
         monkeypatch.setattr(type(mesh.communicator), "Nproc", property(lambda self: 2), raising=False)
@@ -80,5 +141,4 @@ def test_old_values_and_parallel_meshes_take_fipys_path(mesh, monkeypatch):
     finally:
         monkeypatch.undo()
         serial_values.uninstall()
-        serial_values.install()
-    assert CellVariable.setValue.__wrapped__ is serial_values._FIPY[CellVariable]
+    assert CellVariable.setValue is serial_values._FIPY[CellVariable]
