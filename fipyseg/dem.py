@@ -12,6 +12,16 @@ ship with the reference curves (see ``fipyseg/data/dem/README.md``):
     Strictly 2D disks, coarse 2 mm / fines 1 mm: 100 mm / 60 deg / 12 mm and
     60 mm / 15 deg / 12 mm; start uniform at the DEM's omega0.
 
+And one scene with no curve to compare with, :func:`slab_mass_scene`:
+
+``dem-slab-mass``
+    The slab's spheres in the DEM study's second slab hopper, the mass-flow
+    one (28 mm bin, 15 deg, the same 10 mm slot and the same grain mass:
+    :data:`SLAB_MASS_HOPPER`), whose discharge is not shared. Everything but
+    the hopper comes from the slab funnel's records; the bed starts uniform
+    (its settled bands are not shared either) and the outlet takes the
+    funnel's measured rate (the same slot; not measured in this hopper).
+
 Every number is a mean over the DEM seeds of the json files (none is typed
 in here): bin width, hopper half-angle (from the vertical, the convention
 of :class:`~fipyseg.geometry.SiloGeometry` and of the DEM scripts: their
@@ -127,6 +137,13 @@ DEM_CASES: dict[str, DemCase] = {
         "DEM 2D disks (LAMMPS, 3 seeds), mass flow, 60 mm bin, 15 deg, 12 mm outlet, d_c/d_f = 2",
     ),
 }
+
+
+#: The DEM study's mass-flow slab hopper (the table of slab cases in the shared data's README, whose
+#: curve is not shared): bin width (m) and hopper half-angle from the vertical (degrees); the slot
+#: (10 mm) and the grain mass are the funnel's. ``cylinder_height`` (m) is the scene's choice: the bed
+#: (55.4 mm) plus an air gap.
+SLAB_MASS_HOPPER = {"bin_width": 0.028, "hopper_half_angle": 15.0, "cylinder_height": 0.060}
 
 
 @dataclass(frozen=True)
@@ -292,6 +309,33 @@ def dem_scene(preset: str) -> dict[str, Any]:
     return data
 
 
+def slab_mass_scene() -> dict[str, Any]:
+    """Scene data of ``dem-slab-mass``: the slab funnel's scene in the :data:`SLAB_MASS_HOPPER`.
+
+    The bed holds the funnel's grain mass (the same area per metre of depth
+    below its fill height, so the same mass at the same bulk density); it
+    starts at the funnel's omega0, uniform; the outlet speed is the funnel's.
+    """
+    data = dem_scene("dem-slab-funnel")
+    n = dem_numbers("dem-slab-funnel")
+    funnel = SiloGeometry(
+        n.bin_width, DEM_CASES["dem-slab-funnel"].cylinder_height, n.hopper_half_angle, n.outlet_width
+    )
+    hopper = SLAB_MASS_HOPPER
+    mass = SiloGeometry(hopper["bin_width"], hopper["cylinder_height"], hopper["hopper_half_angle"], n.outlet_width)
+    fill = mass.height_for_volume(funnel.volume_below(n.fill_height))
+    data["scene"] = {
+        "name": "dem-slab-mass",
+        "description": "DEM slab's spheres in the study's mass-flow hopper (its curve not shared), 28 mm bin, "
+        "15 deg, 10 mm outlet, d_c/d_f = 3",
+    }
+    data["geometry"].update(hopper)
+    data["domain"]["fill_height"] = fill
+    for key in ("initial_profile", "initial_bands"):
+        data["segregation"].pop(key, None)
+    return data
+
+
 def dem_presets() -> dict[str, dict[str, Any]]:
-    """The DEM cases by preset name."""
-    return {name: dem_scene(name) for name in DEM_CASES}
+    """The DEM cases by preset name, and ``dem-slab-mass``."""
+    return {**{name: dem_scene(name) for name in DEM_CASES}, "dem-slab-mass": slab_mass_scene()}

@@ -214,3 +214,25 @@ def test_dem_numbers_are_seed_means():
     assert n.fill_height == pytest.approx(np.mean([r["fill_height_m"]["median"] for r in recs]))
     # 2D disks: bulk density = grain mass per metre over the bed area, an area fraction of about 0.81
     assert 0.78 < n.rho_bulk / n.particle_density < 0.84
+
+
+def test_slab_mass_scene_is_the_slab_material_in_the_mass_flow_hopper():
+    # the DEM study's second slab hopper (shared data README: 28 mm, 15 deg, the 10 mm slot, the same grain
+    # mass; its curve is not shared), everything else from the slab funnel's records
+    mass, funnel = load_scene("dem-slab-mass", [], "coarse"), load_scene("dem-slab-funnel", [], "coarse")
+    assert "dem-slab-mass" in SCENE_PRESETS and "dem-slab-mass" not in DEM_CASES
+    geo = mass.geometry
+    assert (geo.bin_width, geo.hopper_half_angle, geo.outlet_width) == pytest.approx((0.028, 15.0, 0.010))
+    assert geo.hopper_height == pytest.approx(0.009 / math.tan(math.radians(15.0)))
+    # the same grain area per metre of depth as the funnel's settled bed, hopper trapezoid plus bin
+    recs = _records("dem-slab-funnel")
+    top = np.mean([r["settled_top_height_m"] for r in recs])
+    h_f = recs[0]["hopper_top_height_m"]
+    area = (0.042 + 0.010) / 2 * h_f + 0.042 * (top - h_f)
+    fill = mass.data["domain"]["fill_height"]
+    assert (0.028 + 0.010) / 2 * geo.hopper_height + 0.028 * (fill - geo.hopper_height) == pytest.approx(area)
+    assert fill == pytest.approx(0.0554, abs=1e-4) and fill < geo.top_height  # README: bed top about 55 mm
+    assert mass.data["segregation"]["initial_profile"] == "uniform"
+    assert mass.mixture == funnel.mixture
+    assert mass.data["flow"]["outlet_velocity"] == funnel.data["flow"]["outlet_velocity"]
+    assert mass.data["segregation"]["k_law_params"] == funnel.data["segregation"]["k_law_params"]

@@ -17,6 +17,7 @@ import pytest
 
 from fipyseg.cli import main
 from fipyseg.core.sweep import SweepManager
+from fipyseg.dem import reference_curve
 from fipyseg.runner import RunInterruptedError, run_scene, staging_dir
 from fipyseg.scene import load_scene
 
@@ -133,6 +134,31 @@ def test_mass_flow_outlet_stays_within_15_percent_of_omega0_after_the_first_samp
     # failure, to be moved to the passing tests
     y = np.array([r["normalized_fines"] for r in _outlet(mass[0])])
     assert np.max(np.abs(y[1:] - 1.0)) <= 0.15
+
+
+def test_mass_flow_outlet_stays_within_15_percent_at_the_k_calibrated_to_the_dem(tmp_path_factory):
+    # MODEL.md §6 finding 2 with a K fitted to data: K is fitted to the DEM slab's funnel discharge (fipyseg
+    # calibrate, coarse), then the same spheres discharge from the study's mass-flow hopper (dem-slab-mass; its
+    # DEM curve is not shared). measured (this machine, 60-66 s in all): K = -0.439, NRMSE 8.67 % in 9 coarse
+    # runs (the fit is flat: 8.7-8.9 % from -0.29 to -0.50); the mass hopper at it (838 cells, 401 steps):
+    # 1.05, 1.06, 1.05 ... 0.97, 0.95, 0.89, largest deviation after the first sample 0.109 (at -0.42: 0.104,
+    # default mesh 0.121, 1.5 times the outlet speed 0.104); the paper's K there: 1.46, 1.51 ... 0.16, 0.05
+    cal = tmp_path_factory.mktemp("calibrate-dem") / "cal"
+    reference = reference_curve("dem-slab-funnel")
+    argv = ["calibrate", "--case", f"dem-slab-funnel={reference}", "--out", str(cal), *QUIET]
+    argv += ["--set", "output.fields=false", "--set", "output.figures=false", "--bounds", "0.05", "5"]
+    assert main(argv + ["--xtol", "0.05", "--jobs", "1"]) == 0
+    with open(cal / "calibration.csv", newline="") as fh:
+        fit = next(csv.DictReader(fh))
+    k = float(fit["K_best"])
+    assert fit["converged"] == "true" and -0.6 < k < -0.25 and float(fit["nrmse_best"]) < 9.5
+    out, s = _run(tmp_path_factory, "dem-slab-mass", f"segregation.k_law_params.value={k}", "output.fields=false")
+    assert s["fraction_discharged"] >= 0.95 and s["stagnant_fraction_25"] < 0.05  # mass flow
+    assert s["solids_conservation_error"] < 1e-10 and s["fines_conservation_error"] < 1e-10
+    y = np.array([r["normalized_fines"] for r in _outlet(out)])
+    assert len(y) == 17 and np.max(np.abs(y[1:] - 1.0)) <= 0.15
+    out, _ = _run(tmp_path_factory, "dem-slab-mass", "output.fields=false", "output.figures=false")
+    assert np.max(np.abs(np.array([r["normalized_fines"] for r in _outlet(out)]) - 1.0)) > 0.5  # paper's K
 
 
 @pytest.mark.parametrize(
