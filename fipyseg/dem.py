@@ -22,9 +22,10 @@ And one scene with no curve to compare with, :func:`slab_mass_scene`:
     (its settled bands are not shared either) and the outlet takes the
     funnel's measured rate (the same slot; not measured in this hopper).
 
-Every number is a mean over the DEM seeds of the json files (none is typed
-in here): bin width, hopper half-angle (from the vertical, the convention
-of :class:`~fipyseg.geometry.SiloGeometry` and of the DEM scripts: their
+Every number of the three DEM cases is a mean over the DEM seeds of the
+json files (none is typed in here; ``dem-slab-mass`` types in its hopper
+only): bin width, hopper half-angle (from the vertical, the convention of
+:class:`~fipyseg.geometry.SiloGeometry` and of the DEM scripts: their
 ``hopper_top_height_m = (W - D0) / 2 / tan(alpha)`` is checked against the
 geometry), outlet width, fill height, diameters, omega0 (the actual settled
 fines mass fraction, which the DEM normalises by), bulk density and
@@ -139,8 +140,8 @@ DEM_CASES: dict[str, DemCase] = {
 }
 
 
-#: The DEM study's mass-flow slab hopper (the table of slab cases in the shared data's README, whose
-#: curve is not shared): bin width (m) and hopper half-angle from the vertical (degrees); the slot
+#: The DEM study's mass-flow slab hopper, whose discharge is not shared (from the table of slab cases in
+#: the shared data's README): bin width (m) and hopper half-angle from the vertical (degrees); the slot
 #: (10 mm) and the grain mass are the funnel's. ``cylinder_height`` (m) is the scene's choice: the bed
 #: (55.4 mm) plus an air gap.
 SLAB_MASS_HOPPER = {"bin_width": 0.028, "hopper_half_angle": 15.0, "cylinder_height": 0.060}
