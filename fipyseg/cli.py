@@ -51,6 +51,9 @@ def _parser() -> argparse.ArgumentParser:
     c = sub.add_parser("compare-data", help="NRMSE of a discharge run's outlet curve against a reference curve")
     c.add_argument("run_dir", type=Path, metavar="RUN_DIR")
     c.add_argument("reference", type=Path, metavar="REFERENCE.csv", help="columns mass_discharged,normalized_fines")
+    c.add_argument(
+        "--force", action="store_true", help="replace a different comparison_<REFERENCE>.json already in RUN_DIR"
+    )
     _calibrate_parser(sub)
     return p
 
@@ -191,15 +194,18 @@ def _compare(args: argparse.Namespace) -> int:
     sim_x, sim_y = sample_midpoints(rows)
     value = nrmse(sim_x, sim_y, ref_x, ref_y)
     result = {
-        "run": str(args.run_dir),
-        "reference": str(args.reference),
+        "run": str(args.run_dir.resolve()),
+        "reference": str(args.reference.resolve()),
         "nrmse_percent": value,
         "reference_points": int(ref_x.size),
         "simulated_samples": len(rows),
         "abscissa": "simulated sample midpoints, interpolated at the reference abscissae",
     }
     out = args.run_dir / f"comparison_{args.reference.stem}.json"
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    text = json.dumps(result, indent=2) + "\n"
+    if out.exists() and not args.force and out.read_text() != text:
+        raise SceneError("RUN_DIR", f"{str(out)!r} holds another comparison; give --force to replace it")
+    out.write_text(text)
     print(f"NRMSE = {value:.1f} % over {ref_x.size} reference points ({out})")
     return 0
 

@@ -152,3 +152,48 @@ def test_usage_errors_point_to_the_help_of_the_command(capsys, argv, hint):
     assert exc.value.code == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("fipyseg: error:") and lines[0].endswith(hint), lines
+
+
+def _outlet_run(path, values):
+    """A run folder holding only an outlet.csv of equal samples (what compare-data reads)."""
+    path.mkdir()
+    with open(path / "outlet.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["sample", "mass_discharged", "fines_fraction", "normalized_fines"])
+        for k, v in enumerate(values, start=1):
+            w.writerow([k, k / len(values), 0.2 * v, v])
+    return path
+
+
+def test_compare_data_prints_and_writes_the_nrmse(tmp_path, capsys):
+    run = _outlet_run(tmp_path / "run", [1.2, 1.0, 0.8, 1.0])
+    ref = tmp_path / "ref.csv"
+    ref.write_text("mass_discharged_mid,normalized_fines\n0.125,1.0\n0.375,1.0\n0.625,1.0\n0.875,1.0\n")
+    assert main(["compare-data", str(run), str(ref)]) == 0
+    # midpoints 0.125 ... 0.875 meet the reference's abscissae: sqrt(mean(0.04, 0, 0.04, 0)) / 1 = 14.14 %
+    assert "NRMSE = 14.1 % over 4 reference points" in capsys.readouterr().out
+    result = json.loads((run / "comparison_ref.json").read_text())
+    assert result["nrmse_percent"] == pytest.approx(100 * np.sqrt(0.02))
+    assert result["reference_points"] == 4 and result["simulated_samples"] == 4
+    assert main(["compare-data", str(run), str(ref)]) == 0  # the same comparison again: nothing to replace
+    # another reference under the same name: refused, the earlier comparison kept, unless --force
+    ref.write_text("mass_discharged,normalized_fines\n0.125,1.2\n0.875,1.0\n")
+    msg = _one_line_error(capsys, ["compare-data", str(run), str(ref)])
+    assert "comparison_ref.json" in msg and "--force" in msg
+    assert json.loads((run / "comparison_ref.json").read_text()) == result
+    assert main(["compare-data", str(run), str(ref), "--force"]) == 0
+    assert json.loads((run / "comparison_ref.json").read_text())["reference_points"] == 2
+
+
+def test_compare_data_bad_input(tmp_path, capsys):
+    run = _outlet_run(tmp_path / "run", [1.0, 1.0])
+    ref = tmp_path / "ref.csv"
+    ref.write_text("mass_discharged,normalized_fines\n0.25,1.0\n0.75,1.0\n")
+    assert "holds no outlet.csv" in _one_line_error(capsys, ["compare-data", str(tmp_path), str(ref)])
+    assert "does not exist" in _one_line_error(capsys, ["compare-data", str(run), str(tmp_path / "none.csv")])
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,y\n0.1,1\n0.2,1\n")
+    assert "needs columns mass_discharged" in _one_line_error(capsys, ["compare-data", str(run), str(bad)])
+    bad.write_text("mass_discharged,normalized_fines\n0.1,one\n0.2,1\n")
+    assert "line 2" in _one_line_error(capsys, ["compare-data", str(run), str(bad)])
+    assert sorted(p.name for p in run.iterdir()) == ["outlet.csv"]  # nothing written
