@@ -141,8 +141,8 @@ def test_mass_flow_outlet_stays_within_15_percent_at_the_k_calibrated_to_the_dem
     # calibrate, coarse), then the same spheres discharge from the study's mass-flow hopper (dem-slab-mass; its
     # DEM curve is not shared). measured (this machine, 60-66 s in all): K = -0.439, NRMSE 8.67 % in 9 coarse
     # runs (the fit is flat: 8.7-8.9 % from -0.29 to -0.50); the mass hopper at it (838 cells, 401 steps):
-    # 1.05, 1.06, 1.05 ... 0.97, 0.95, 0.89, largest deviation after the first sample 0.109 (at -0.42: 0.104,
-    # default mesh 0.121, 1.5 times the outlet speed 0.104); the paper's K there: 1.46, 1.51 ... 0.16, 0.05
+    # 1.05, 1.06, 1.05 ... 0.97, 0.95, 0.89, largest deviation after the first sample 0.109 (default mesh at
+    # -0.44: 0.127; at -0.42: 0.104, 1.5 times the outlet speed 0.104); the paper's K there: 1.46 ... 0.05
     cal = tmp_path_factory.mktemp("calibrate-dem") / "cal"
     reference = reference_curve("dem-slab-funnel")
     argv = ["calibrate", "--case", f"dem-slab-funnel={reference}", "--out", str(cal), *QUIET]
