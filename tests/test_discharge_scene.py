@@ -130,8 +130,8 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
 def test_mass_flow_outlet_stays_within_15_percent_of_omega0_after_the_first_sample(mass):
     # measured (coarse): 1.31, 1.26, 1.20 ... 0.79, 0.66, 0.45 (ratio 1.9: largest deviation 0.32; the
     # inverse K law: 0.29; the deviation is proportional to K, and the band holds up to |K| = 1.1, under
-    # a third of the paper's 3.92); strict: a model that reproduces the finding turns this into a
-    # failure, to be moved to the passing tests
+    # a third of the paper's 3.92; 0.8 on the default mesh); strict: a model that reproduces the finding
+    # turns this into a failure, to be moved to the passing tests
     y = np.array([r["normalized_fines"] for r in _outlet(mass[0])])
     assert np.max(np.abs(y[1:] - 1.0)) <= 0.15
 
