@@ -211,8 +211,8 @@ def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="MODEL.md §6 finding 1 (coarse first) holds in the cylinder, not in the planar slice, which the "
-    "real outlet speed flows far more (docs/theory.rst, the cylindrical silos)",
+    reason="MODEL.md §6 finding 1 (coarse first) holds in the cylinder, not in the planar slice, far more of "
+    "whose bed flows at any outlet speed (docs/theory.rst, the cylindrical silos)",
 )
 def test_planar_funnel_flow_outlet_runs_coarse_first(funnel):
     # measured (coarse): 1.41, 1.17, 1.11, 1.08, 1.04, then 0.90 ...; strict: a planar model that gives
