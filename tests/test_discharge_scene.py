@@ -157,6 +157,12 @@ def test_mass_flow_outlet_stays_within_15_percent_at_the_k_calibrated_to_the_dem
     assert s["solids_conservation_error"] < 1e-10 and s["fines_conservation_error"] < 1e-10
     y = np.array([r["normalized_fines"] for r in _outlet(out)])
     assert len(y) == 17 and np.max(np.abs(y[1:] - 1.0)) <= 0.15
+    # the scene takes the funnel's outlet speed (not measured in this hopper): the curve does not depend on it
+    # (measured at -0.42: 1.5 times the speed moves no sample by more than 0.0012)
+    u = load_scene("dem-slab-mass").data["flow"]["outlet_velocity"]
+    sets = (f"segregation.k_law_params.value={k}", f"flow.outlet_velocity={1.5 * u}", "output.fields=false")
+    fast = np.array([r["normalized_fines"] for r in _outlet(_run(tmp_path_factory, "dem-slab-mass", *sets)[0])])
+    assert np.max(np.abs(fast - y)) < 0.01
     out, _ = _run(tmp_path_factory, "dem-slab-mass", "output.fields=false", "output.figures=false")
     assert np.max(np.abs(np.array([r["normalized_fines"] for r in _outlet(out)]) - 1.0)) > 0.5  # paper's K
 
