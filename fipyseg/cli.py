@@ -18,14 +18,17 @@ EXIT_USAGE = 2
 class _Parser(argparse.ArgumentParser):
     """argparse that reports errors in one line with exit code 2."""
 
+    commands: dict[str, argparse.ArgumentParser]
+
     def error(self, message: str) -> None:  # noqa: D102 - argparse API
         sys.stderr.write(f"fipyseg: error: {message} (see {self.prog} --help)\n")
         raise SystemExit(EXIT_USAGE)
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser() -> _Parser:
     p = _Parser(prog="fipyseg", description="Segregation of binary granular mixtures during silo discharge.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    p.commands = sub.choices  # the commands' own parsers, by name (for their error messages)
     sub.add_parser("scenes", help="list the preset scenes and geometries")
     m = sub.add_parser("mesh", help="write the mesh of a preset (.msh) and a picture of it (.png)")
     m.add_argument("preset")
@@ -246,8 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args, extra = parser.parse_known_args(argv)
     if extra:  # reported by the command's own parser, which names the command's help
-        commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-        commands.choices[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+        parser.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         if args.command == "scenes":
             return _scenes()
