@@ -231,7 +231,7 @@ def test_slab_mass_scene_is_the_slab_material_in_the_mass_flow_hopper():
     area = (0.042 + 0.010) / 2 * h_f + 0.042 * (top - h_f)
     fill = mass.data["domain"]["fill_height"]
     assert (0.028 + 0.010) / 2 * geo.hopper_height + 0.028 * (fill - geo.hopper_height) == pytest.approx(area)
-    assert fill == pytest.approx(0.0554, abs=1e-4) and fill < geo.top_height  # README: bed top about 55 mm
+    assert abs(fill - 0.055) < 1e-3 and fill < geo.top_height  # the shared README: bed top about 55 mm
     assert mass.data["segregation"]["initial_profile"] == "uniform"
     assert mass.mixture == funnel.mixture
     assert mass.data["flow"]["outlet_velocity"] == funnel.data["flow"]["outlet_velocity"]

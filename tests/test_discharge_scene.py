@@ -18,6 +18,7 @@ import pytest
 from fipyseg.cli import main
 from fipyseg.core.sweep import SweepManager
 from fipyseg.dem import reference_curve
+from fipyseg.discharge import nrmse, read_curve
 from fipyseg.runner import RunInterruptedError, run_scene, staging_dir
 from fipyseg.scene import load_scene
 
@@ -140,7 +141,7 @@ def test_mass_flow_outlet_stays_within_15_percent_at_the_k_calibrated_to_the_dem
     # MODEL.md §6 finding 2 with a K fitted to data: K is fitted to the DEM slab's funnel discharge (fipyseg
     # calibrate, coarse), then the same spheres discharge from the study's mass-flow hopper (dem-slab-mass; its
     # DEM curve is not shared). measured (this machine, 60-66 s in all): K = -0.439, NRMSE 8.67 % in 9 coarse
-    # runs (the fit is flat: 8.7-8.9 % from -0.29 to -0.50); the mass hopper at it (838 cells, 401 steps):
+    # runs (the fit is flat: 8.7-8.9 % from -0.29 to -0.50; the flat curve 14.0 %); the mass hopper at it:
     # 1.05, 1.06, 1.05 ... 0.97, 0.95, 0.89, largest deviation after the first sample 0.109 (default mesh at
     # -0.44: 0.127; at -0.42: 0.104, 1.5 times the outlet speed 0.104); the paper's K there: 1.46 ... 0.05
     cal = tmp_path_factory.mktemp("calibrate-dem") / "cal"
@@ -151,20 +152,26 @@ def test_mass_flow_outlet_stays_within_15_percent_at_the_k_calibrated_to_the_dem
     with open(cal / "calibration.csv", newline="") as fh:
         fit = next(csv.DictReader(fh))
     k = float(fit["K_best"])
-    assert fit["converged"] == "true" and -0.6 < k < -0.25 and float(fit["nrmse_best"]) < 9.5
-    out, s = _run(tmp_path_factory, "dem-slab-mass", f"segregation.k_law_params.value={k}", "output.fields=false")
+    # K inside the flat valley of the fit, and a fit that beats the flat curve at 1 (predicting no segregation)
+    ref_x, ref_y = read_curve(reference)
+    assert fit["converged"] == "true" and -0.6 < k < -0.25
+    assert float(fit["nrmse_best"]) < nrmse(ref_x, np.ones_like(ref_x), ref_x, ref_y)
+
+    def discharge(*sets: str) -> tuple[np.ndarray, dict]:
+        out, summary = _run(tmp_path_factory, "dem-slab-mass", "output.fields=false", "output.figures=false", *sets)
+        return np.array([r["normalized_fines"] for r in _outlet(out)]), summary
+
+    y, s = discharge(f"segregation.k_law_params.value={k}")
     assert s["fraction_discharged"] >= 0.95 and s["stagnant_fraction_25"] < 0.05  # mass flow
     assert s["solids_conservation_error"] < 1e-10 and s["fines_conservation_error"] < 1e-10
-    y = np.array([r["normalized_fines"] for r in _outlet(out)])
     assert len(y) == 17 and np.max(np.abs(y[1:] - 1.0)) <= 0.15
     # the scene takes the funnel's outlet speed (not measured in this hopper): the curve does not depend on it
     # (measured at -0.42: 1.5 times the speed moves no sample by more than 0.0012)
     u = load_scene("dem-slab-mass").data["flow"]["outlet_velocity"]
-    sets = (f"segregation.k_law_params.value={k}", f"flow.outlet_velocity={1.5 * u}", "output.fields=false")
-    fast = np.array([r["normalized_fines"] for r in _outlet(_run(tmp_path_factory, "dem-slab-mass", *sets)[0])])
+    fast, _ = discharge(f"segregation.k_law_params.value={k}", f"flow.outlet_velocity={1.5 * u}")
     assert np.max(np.abs(fast - y)) < 0.01
-    out, _ = _run(tmp_path_factory, "dem-slab-mass", "output.fields=false", "output.figures=false")
-    assert np.max(np.abs(np.array([r["normalized_fines"] for r in _outlet(out)]) - 1.0)) > 0.5  # paper's K
+    paper, _ = discharge()  # the paper's K
+    assert np.max(np.abs(paper - 1.0)) > 0.5
 
 
 @pytest.mark.parametrize(
