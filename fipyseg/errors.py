@@ -26,3 +26,19 @@ class SceneError(FipysegError):
 
 class TimeStepError(FipysegError):
     """A time step could not be completed (no convergence or bounds lost)."""
+
+
+class RunInterruptedError(FipysegError):
+    """A run stopped after writing a checkpoint; ``fipyseg run --resume`` continues it.
+
+    Parameters
+    ----------
+    message
+        One line: why the run stopped, where its checkpoint is and the command that continues it.
+    exit_code
+        The command line's exit code: 130 for Ctrl-C, 1 for a run that failed (e.g. a time step).
+    """
+
+    def __init__(self, message: str, exit_code: int = 1) -> None:
+        self.exit_code = exit_code
+        super().__init__(message)

@@ -118,3 +118,19 @@ class Submodel(Registered, kind="submodel"):
 
     def load_state(self, state: dict[str, np.ndarray]) -> None:
         """Restore what :meth:`state` returned."""
+
+    def solver_state(self) -> dict[str, np.ndarray]:
+        """Arrays of what the solver carries from sweep to sweep besides :meth:`state` (for checkpoints).
+
+        E.g. the matrix whose LU factors later sweeps reuse and the last
+        solution: what a resumed run needs to repeat the uninterrupted one
+        to the last bit. Their shapes may change during a run (an entry may be
+        absent). A rejected step does not roll them back.
+        """
+        return {}
+
+    def load_solver_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restore what :meth:`solver_state` returned, after :meth:`load_state`.
+
+        Raises ``ValueError`` (or ``KeyError``) for arrays it cannot use.
+        """

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
 import time
+import zipfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,6 +67,80 @@ def dependency_order(submodels: Sequence[Submodel], staged: bool = False) -> lis
             names = ", ".join(repr(sm.name) for sm in remaining)
             raise SceneError("submodels", f"dependency cycle among {names}; declare one requirement as lagged")
     return ordered
+
+
+#: version of the checkpoint layout written by :meth:`SweepManager.checkpoint`
+CHECKPOINT_FORMAT = 2
+#: prefix of the :meth:`Submodel.solver_state` arrays in a checkpoint (``solver:NAME/KEY``)
+SOLVER_PREFIX = "solver:"
+#: entries of a checkpoint's ``meta`` record
+CHECKPOINT_META_KEYS = (
+    "format",
+    "t",
+    "dt",
+    "step",
+    "since_flow",
+    "stats",
+    "observers",
+    "submodels",
+    "mesh",
+    "identity",
+)
+
+
+def mesh_fingerprint(mesh: Any) -> dict[str, Any]:
+    """``{"cells": n, "sha256": hex}``: the cell count and a hash of the cell centres (m) of ``mesh``.
+
+    ``mesh`` is a :class:`fipyseg.geometry.SiloMesh` (or anything with the
+    FiPy mesh as ``.mesh``); without one the count is 0 and the hash empty.
+    """
+    fipy_mesh = getattr(mesh, "mesh", None)
+    if fipy_mesh is None:
+        return {"cells": 0, "sha256": ""}
+    centres = np.ascontiguousarray(np.asarray(fipy_mesh.cellCenters.value, dtype=np.float64))
+    return {"cells": int(fipy_mesh.numberOfCells), "sha256": hashlib.sha256(centres.tobytes()).hexdigest()}
+
+
+def _unreadable(path: Path, why: str) -> SceneError:
+    return SceneError("--resume", f"{str(path)!r} is not a readable checkpoint ({why}); it is kept as it is")
+
+
+def read_checkpoint(path: Path, arrays: bool = True) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The ``meta`` record and (with ``arrays``) the arrays of a checkpoint, read into memory.
+
+    Raises
+    ------
+    SceneError
+        (``--resume``) the file is missing, empty, truncated, not an ``.npz``
+        archive, or holds no checkpoint record of this layout
+        (:data:`CHECKPOINT_FORMAT`).
+    """
+    path = Path(path)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile) as exc:
+        raise _unreadable(path, str(exc) or type(exc).__name__) from None
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise _unreadable(path, "not an .npz archive")
+    try:
+        with data:
+            if "meta" not in data.files:
+                raise _unreadable(path, "no checkpoint record")
+            record = data["meta"]
+            if record.dtype != np.uint8 or record.ndim != 1:
+                raise _unreadable(path, f"a record of {record.dtype}, not of bytes")
+            meta = json.loads(record.tobytes().decode("utf-8"))
+            values = {k: np.array(data[k]) for k in data.files if k != "meta"} if arrays else {}
+    except SceneError:
+        raise
+    except Exception as exc:  # a damaged archive fails in many ways (zlib, zipfile, json, npy headers)
+        raise _unreadable(path, f"{type(exc).__name__}: {exc}") from None
+    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
+        raise _unreadable(path, f"not a checkpoint of layout {CHECKPOINT_FORMAT}")
+    missing = [k for k in CHECKPOINT_META_KEYS if k not in meta]
+    if missing:
+        raise _unreadable(path, f"its record lacks {', '.join(missing)}")
+    return meta, values
 
 
 #: sweeps per step above which an adaptive dt shrinks (below half of it, dt grows)
@@ -202,6 +278,9 @@ class SweepManager:
         #: simulated time (s) since the flow stage was last swept (``flow_every`` > 1 or ``flow_interval``)
         self.since_flow = 0.0
         self._flow_swept = True
+        #: what a checkpoint must match to be restored (e.g. ``{"scene": sha256 of scene.toml}``);
+        #: the mesh's :func:`mesh_fingerprint` is always checked
+        self.identity: dict[str, str] = {}
 
     def request_stop(self, reason: str) -> None:
         """Ask :meth:`run` to return after the current step (e.g. a silo has emptied)."""
@@ -326,12 +405,14 @@ class SweepManager:
             self.stats.rejected_steps += 1
             if not self.time.adaptive:
                 raise TimeStepError(
-                    f"step {self.step + 1} at t = {self.t:.6g} s with fixed dt = {dt:.3g} s failed: {why}"
+                    f"step {self.step + 1} at t = {self.t:.6g} s with fixed dt = {dt:.3g} s failed: {why} "
+                    "(fixed steps: lower time.dt, or set time.adaptive = true)"
                 )
             dt *= 0.5
             if dt < self.time.dt_min:
                 raise TimeStepError(
-                    f"time step fell below dt_min = {self.time.dt_min:.3g} s at t = {self.t:.6g} s: {why}"
+                    f"time step fell below dt_min = {self.time.dt_min:.3g} s at t = {self.t:.6g} s: {why} "
+                    "(lower time.dt_min, or raise time.max_sweeps)"
                 )
         cfl = dt * self.cfl_rate()
         for sm in self.submodels:
@@ -367,47 +448,122 @@ class SweepManager:
     def checkpoint(self, path: Path) -> Path:
         """Write the full state (time, step size, counters, submodels, observers) to ``path`` (.npz).
 
-        Written to a temporary file and renamed, so a checkpoint is never half-written.
+        The checkpoint also holds :attr:`identity` and the mesh's
+        :func:`mesh_fingerprint`, which :meth:`restore` checks. Written to a
+        temporary file and renamed, so a checkpoint is never half-written.
         """
         path = Path(path)
         arrays: dict[str, np.ndarray] = {}
         for sm in self.submodels:
             for key, value in sm.state().items():
                 arrays[f"{sm.name}/{key}"] = np.asarray(value)
+            for key, value in sm.solver_state().items():
+                arrays[f"{SOLVER_PREFIX}{sm.name}/{key}"] = np.asarray(value)
         stats = dict(vars(self.stats))
         if self._run_start is not None:  # wall time so far, including this (unfinished) run
             stats["wall_time_s"] += time.perf_counter() - self._run_start
         meta = {
+            "format": CHECKPOINT_FORMAT,
             "t": self.t,
             "dt": self.dt,
             "step": self.step,
             "since_flow": self.since_flow,
             "stats": stats,
-            "observers": [ob.state() for ob in self.observers],
+            # the records of the observers that keep any (progress reports, say, may differ on resume)
+            "observers": [{"kind": type(ob).__name__, "state": ob.state()} for ob in self.observers if ob.persist],
             "submodels": [sm.name for sm in self.submodels],
+            "mesh": mesh_fingerprint(self.mesh),
+            "identity": dict(self.identity),
         }
-        arrays["meta"] = np.array(json.dumps(meta))
+        arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)  # 1 byte a character
         tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
+        try:
+            np.savez(tmp, **arrays)
+            os.replace(tmp, path)
+        except BaseException:  # e.g. Ctrl-C while writing: the last checkpoint stays, nothing else
+            tmp.unlink(missing_ok=True)
+            raise
         return path
 
     def restore(self, path: Path) -> None:
-        """Continue from a checkpoint written by :meth:`checkpoint` for the same scene."""
-        with np.load(Path(path), allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            if meta["submodels"] != [sm.name for sm in self.submodels]:
-                raise SceneError("--resume", f"the checkpoint was written by other submodels ({meta['submodels']})")
-            for sm in self.submodels:
-                prefix = f"{sm.name}/"
-                sm.load_state({k[len(prefix) :]: data[k] for k in data.files if k.startswith(prefix)})
-        self.t, self.dt, self.step = meta["t"], meta["dt"], meta["step"]
-        self.since_flow = meta.get("since_flow", 0.0)
-        stats = meta["stats"]
-        stats["history"] = [tuple(h) for h in stats["history"]]
-        self.stats = RunStats(**stats)
-        for ob, state in zip(self.observers, meta["observers"], strict=False):
-            ob.load_state(state)
+        """Continue from a checkpoint written by :meth:`checkpoint` for the same scene and mesh.
+
+        Its layout is checked before anything is changed: a checkpoint that
+        cannot be read, was written for another mesh (:func:`mesh_fingerprint`),
+        another :attr:`identity`, other submodels or observers, or holds arrays
+        of other names or shapes, raises :class:`SceneError` (``--resume``)
+        naming why, and the run is left as built. Values that a submodel's
+        solver or an observer cannot use raise it too, after the submodels'
+        states have been loaded.
+        """
+        path = Path(path)
+        meta, arrays = read_checkpoint(path)
+        mine = mesh_fingerprint(self.mesh)
+        if meta["mesh"] != mine:
+            theirs = meta["mesh"].get("cells") if isinstance(meta["mesh"], dict) else None
+            raise SceneError(
+                "--resume",
+                f"{str(path)!r} was written on another mesh ({theirs} cells; this run's mesh has {mine['cells']})",
+            )
+        identity = meta["identity"] if isinstance(meta["identity"], dict) else {}
+        for key, value in self.identity.items():
+            if identity.get(key) != value:
+                raise SceneError("--resume", f"{str(path)!r} was written for another {key} than this run's")
+        if meta["submodels"] != [sm.name for sm in self.submodels]:
+            raise SceneError("--resume", f"{str(path)!r} was written by other submodels ({meta['submodels']})")
+        states: list[dict[str, np.ndarray]] = []
+        names = {sm.name for sm in self.submodels}
+        foreign = [k for k in arrays if k.removeprefix(SOLVER_PREFIX).split("/", 1)[0] not in names]
+        if foreign:
+            raise SceneError("--resume", f"{str(path)!r} holds arrays of no submodel of this run ({foreign[0]!r})")
+        for sm in self.submodels:
+            prefix = f"{sm.name}/"
+            given = {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
+            expected = {k: np.shape(v) for k, v in sm.state().items()}
+            if set(given) != set(expected):
+                raise SceneError(
+                    "--resume", f"{str(path)!r} holds {sorted(given)} for {sm.name!r}, not {sorted(expected)}"
+                )
+            for key, shape in expected.items():
+                if given[key].shape != shape or given[key].dtype.kind not in "biuf":
+                    raise SceneError(
+                        "--resume",
+                        f"{str(path)!r}: {sm.name}/{key} is {given[key].dtype} of shape {given[key].shape}, "
+                        f"this run's is of shape {shape}",
+                    )
+            states.append(given)
+        keeping = [ob for ob in self.observers if ob.persist]
+        records = meta["observers"] if isinstance(meta["observers"], list) else []
+        kinds = [r.get("kind") if isinstance(r, dict) else None for r in records]
+        if kinds != [type(ob).__name__ for ob in keeping]:
+            raise SceneError("--resume", f"{str(path)!r} holds the records of other observers ({kinds})")
+        observers = [r.get("state") for r in records]
+        for ob, state in zip(keeping, observers, strict=True):
+            if not isinstance(state, dict) or set(state) != set(ob.persist):
+                raise SceneError("--resume", f"{str(path)!r} holds other records of {type(ob).__name__}")
+        try:
+            stats = dict(meta["stats"])
+            stats["history"] = [tuple(h) for h in stats["history"]]
+            run_stats = RunStats(**stats)
+            t, dt, step, since_flow = float(meta["t"]), float(meta["dt"]), int(meta["step"]), float(meta["since_flow"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SceneError("--resume", f"{str(path)!r} holds unreadable counters ({exc})") from None
+        for sm, state in zip(self.submodels, states, strict=True):
+            sm.load_state(state)
+        for sm in self.submodels:
+            prefix = f"{SOLVER_PREFIX}{sm.name}/"
+            try:
+                sm.load_solver_state({k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)})
+            except (KeyError, ValueError, IndexError, TypeError) as exc:
+                raise SceneError("--resume", f"{str(path)!r}: unusable solver state of {sm.name!r} ({exc})") from None
+        self.t, self.dt, self.step, self.since_flow = t, dt, step, since_flow
+        self.stats = run_stats
+        for ob, state in zip(keeping, observers, strict=True):
+            try:
+                ob.load_state(state)
+            except (AttributeError, KeyError, TypeError, ValueError) as exc:
+                why = f"unusable records of {type(ob).__name__} ({exc})"
+                raise SceneError("--resume", f"{str(path)!r}: {why}") from None
 
     # -- the run --------------------------------------------------------------------------
     def run(self, t_end: float, output_times: Sequence[float] = ()) -> RunStats:
@@ -415,7 +571,8 @@ class SweepManager:
 
         Observers' :meth:`on_output` is called at ``t = 0`` (if starting
         there), at every time in ``output_times`` (hit exactly) and at
-        ``t_end``; :meth:`on_step` after every step, after any output. An
+        ``t_end``; :meth:`on_step` after every step, after any output;
+        :meth:`on_between_steps` after that, unless the run ends there. An
         observer may end the run early with :meth:`request_stop`; its last
         step is then an output time as well. FiPy's ``setValue`` takes the
         serial fast path until the run returns or raises
@@ -427,7 +584,7 @@ class SweepManager:
     def _run(self, t_end: float, output_times: Sequence[float]) -> RunStats:
         start = self._run_start = time.perf_counter()
         pending = sorted(t for t in output_times if self.t < t < t_end) + [t_end]
-        if self.time.adaptive:
+        if self.time.adaptive and self.step == 0:  # a resumed run keeps the step it was interrupted with
             rate = self.cfl_rate()
             if rate > 0:
                 self.dt = min(self.dt, self.time.cfl / rate)
@@ -455,7 +612,6 @@ class SweepManager:
                 pending.pop(0)
                 for ob in self.observers:
                     ob.on_output(self)
-            # after the outputs, so that a checkpoint taken here holds them
             for ob in self.observers:
                 ob.on_step(self)
             if self.stop_reason is not None:
@@ -463,6 +619,9 @@ class SweepManager:
                     for ob in self.observers:
                         ob.on_output(self)
                 break
+            if pending:  # after every observer's outputs and steps: a checkpoint taken here holds them all
+                for ob in self.observers:
+                    ob.on_between_steps(self)
         self.stats.wall_time_s += time.perf_counter() - start
         self._run_start = None
         for ob in self.observers:

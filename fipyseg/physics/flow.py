@@ -648,6 +648,7 @@ class NavierStokes(Submodel, name="navier_stokes"):
         self.last_assembly_time = 0.0
         self.factorisations = 0
         self._lu: Any = None
+        self._lu_matrix: sp.csc_matrix | None = None  # the matrix of the factors in _lu
         self._reuse_skip = 0  # sweeps left that factorise without trying the last factors
         self._reuse_backoff = 1  # sweeps skipped after the next failed reuse
         self._pattern: SystemPattern | None = None
@@ -1535,12 +1536,8 @@ class NavierStokes(Submodel, name="navier_stokes"):
                 )
         scale = 1.0 / np.maximum(rowmax, 1e-300)
         b_vec = scale * rhs
-        perm = None
-        if ordering == "nested_dissection":
-            if self._ordering is None or self._ordering.size != 3 * nc:
-                cells = nested_dissection(self.coupling, self.xc)
-                self._ordering = (cells[:, None] + nc * np.arange(3)[None, :]).ravel()
-            perm = self._ordering
+        perm = self._unknown_order()
+        if perm is not None:
             b_vec = b_vec[perm]
         if self._pattern is None or self._pattern.perm is not perm:
             self._pattern = SystemPattern(self.coupling, nc, perm)
@@ -1561,6 +1558,7 @@ class NavierStokes(Submodel, name="navier_stokes"):
         if x is None:
             start = time.perf_counter()
             self._lu = self._factorise(a, ordering)
+            self._lu_matrix = a
             self.factorisations += 1
             self.last_lu_time = time.perf_counter() - start
             x = self._lu.solve(b_vec)
@@ -1570,6 +1568,16 @@ class NavierStokes(Submodel, name="navier_stokes"):
             out[perm] = x
             x = out
         return x
+
+    def _unknown_order(self) -> np.ndarray | None:
+        """The permutation of the unknowns (``lu_ordering = "nested_dissection"``, computed once), else None."""
+        if self.p["lu_ordering"] != "nested_dissection":
+            return None
+        nc = self.n_cells
+        if self._ordering is None or self._ordering.size != 3 * nc:
+            cells = nested_dissection(self.coupling, self.xc)
+            self._ordering = (cells[:, None] + nc * np.arange(3)[None, :]).ravel()
+        return self._ordering
 
     def _factorise(self, a: sp.csc_matrix, ordering: str) -> Any:
         """LU factors of ``a`` (in :attr:`_pattern`), with a ``solve(b)`` method and a ``shape``."""
@@ -1713,6 +1721,57 @@ class NavierStokes(Submodel, name="navier_stokes"):
 
     def load_state(self, state: dict[str, np.ndarray]) -> None:
         self._set(np.asarray(state["velocity"]), np.asarray(state["pressure"]), np.asarray(state["flux"]))
+
+    def solver_state(self) -> dict[str, np.ndarray]:
+        """The reuse counters, the last solution and, while its factors are reused, the matrix last factorised.
+
+        With the cell graph of the matrix pattern (:class:`SystemPattern`, which
+        may have grown), so that :meth:`load_solver_state` factorises the same
+        matrix in the same pattern: the next sweeps then solve as they would
+        have without the checkpoint.
+        """
+        out = {"counters": np.array([self._reuse_skip, self._reuse_backoff, self.factorisations], dtype=np.int64)}
+        if self._last_x is not None:
+            out["last_x"] = np.array(self._last_x, dtype=float)
+        if self._lu is not None and self._lu_matrix is not None and self._pattern is not None:
+            out["lu_matrix"] = np.array(self._lu_matrix.data, dtype=float)
+            out["graph_indptr"] = np.array(self._pattern.graph.indptr, dtype=np.int64)
+            out["graph_indices"] = np.array(self._pattern.graph.indices, dtype=np.int64)
+            out["graph_growths"] = np.array(self._pattern.growths, dtype=np.int64)
+        return out
+
+    def load_solver_state(self, state: dict[str, np.ndarray]) -> None:
+        if not state:
+            return
+        counters = np.asarray(state["counters"]).ravel()
+        if counters.size != 3:
+            raise ValueError(f"counters of size {counters.size}, not 3")
+        self._reuse_skip, self._reuse_backoff, self.factorisations = (int(v) for v in counters)
+        n = 3 * self.n_cells
+        self._last_x = None
+        if "last_x" in state:
+            if np.shape(state["last_x"]) != (n,):
+                raise ValueError(f"a last solution of shape {np.shape(state['last_x'])}, not ({n},)")
+            self._last_x = np.array(state["last_x"], dtype=float)
+        self._lu = self._lu_matrix = None
+        if "lu_matrix" not in state:
+            return
+        nc = self.n_cells
+        indptr, indices = np.asarray(state["graph_indptr"]), np.asarray(state["graph_indices"])
+        if indptr.shape != (nc + 1,) or indices.shape != (int(indptr[-1]),) or indices.size == 0:
+            raise ValueError("a matrix pattern of another mesh")
+        if indices.min() < 0 or indices.max() >= nc:
+            raise ValueError("a matrix pattern of another mesh")
+        graph = sp.csr_matrix((np.ones(indices.size), indices, indptr), shape=(nc, nc))
+        self._pattern = SystemPattern(graph, nc, self._unknown_order())
+        self._pattern.growths = int(np.asarray(state["graph_growths"]))
+        data = np.asarray(state["lu_matrix"], dtype=float)
+        if data.shape != (self._pattern.size,):
+            raise ValueError(f"a matrix of {data.size} entries in a pattern of {self._pattern.size}")
+        a = sp.csc_matrix((data.copy(), self._pattern.indices, self._pattern.indptr), shape=(n, n))
+        a.has_sorted_indices = True
+        self._lu = self._factorise(a, self.p["lu_ordering"])
+        self._lu_matrix = a
 
 
 class LidDrivenCavity(NavierStokes, name="lid_driven_cavity"):

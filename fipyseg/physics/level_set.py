@@ -185,6 +185,15 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
             0.25, float, 0.0, None, open_low=True, unit="m", doc="slotted_disk: slot length from the bottom (m)"
         ),
         "epsilon_factor": Param(0.5, float, 0.0, 10.0, open_low=True, doc="eps = factor * local cell size"),
+        "interface_width": Param(
+            None,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="m",
+            doc="eps in metres on every cell, the same on every mesh (None: epsilon_factor * local cell size)",
+        ),
         "reinit_steps": Param(2, int, 0, 1000, doc="pseudo-time steps per re-initialisation"),
         "reinit_every": Param(10, int, 1, 100000, doc="re-initialise every this many physical steps"),
         "linear_solver": LINEAR_SOLVER_PARAM,
@@ -250,7 +259,10 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self._grad_op = gauss_gradient_operator(m)
         self._face_grad_op = face_gradient_operator(m, self._grad_op)
         self.h = cell_sizes(m)
-        self.epsilon = self.p["epsilon_factor"] * self.h  # m, per cell
+        # m, per cell: tied to the mesh (the interface is a few cells wide on every mesh), or a width in metres
+        # that a mesh refinement resolves better instead of narrowing (docs/verification.rst, discharge convergence)
+        width = self.p["interface_width"]
+        self.epsilon = np.full_like(self.h, width) if width is not None else self.p["epsilon_factor"] * self.h
 
         self.phi_initial = self.profile(self.initial_signed_distance(*self._xc))
         self.phi = fp.CellVariable(mesh=m, name="phi", value=self.phi_initial, hasOld=True)
@@ -528,7 +540,11 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
             self.density.update(self.phi.value)
 
     def check(self) -> str | None:
-        return fraction_bounds_problem("phi", self.phi.value, self.p["bounds_tolerance"])
+        problem = fraction_bounds_problem("phi", self.phi.value, self.p["bounds_tolerance"])
+        if problem is None or "left [0, 1]" not in problem:
+            return problem
+        # the explicit advection is bounded only up to a Courant number of 1 per (sub-)step
+        return f"{problem}; explicit advection beyond Courant 1: raise domain.advection_substeps or lower the step"
 
     def advance(self, dt: float) -> None:
         self.outflow += self._step_out
@@ -591,7 +607,15 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         return {
             "phi": np.array(self.phi.value),
             "ledger": np.array(
-                [self.initial_volume, self.outflow, self.inflow, float(self.steps), self.phi_min_run, self.phi_max_run]
+                [
+                    self.initial_volume,
+                    self.outflow,
+                    self.inflow,
+                    float(self.steps),
+                    self.phi_min_run,
+                    self.phi_max_run,
+                    float(self.newton_iterations_max),
+                ]
             ),
         }
 
@@ -603,5 +627,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self.steps = int(ledger[3])
         if len(ledger) >= 6:  # older checkpoints hold no extremes
             self.phi_min_run, self.phi_max_run = ledger[4:6]
+        if len(ledger) >= 7:  # ... nor the most Newton iterations so far
+            self.newton_iterations_max = int(ledger[6])
         self.phase_flux.setValue(0.0)
         self._sync_density()
