@@ -224,21 +224,30 @@ class SegregationIndexObserver(Observer):
         self.history.append((run.t, s))
 
 
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    """JSON with non-finite floats written as null."""
+def json_text(data: dict[str, Any]) -> str:
+    """Valid JSON text of ``data`` (indented, with a final newline): non-finite floats become null.
+
+    numpy scalars are written as Python numbers; ``NaN`` and ``Infinity``, which
+    are not JSON, never appear (``allow_nan=False`` guards it).
+    """
 
     def clean(v: Any) -> Any:
+        if isinstance(v, np.generic):
+            v = v.item()
         if isinstance(v, float) and not math.isfinite(v):
             return None
         if isinstance(v, dict):
             return {k: clean(x) for k, x in v.items()}
         if isinstance(v, (list, tuple)):
             return [clean(x) for x in v]
-        if isinstance(v, np.generic):
-            return clean(v.item())
         return v
 
-    Path(path).write_text(json.dumps(clean(data), indent=2) + "\n")
+    return json.dumps(clean(data), indent=2, allow_nan=False) + "\n"
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """JSON with non-finite floats written as null (:func:`json_text`)."""
+    Path(path).write_text(json_text(data))
 
 
 def plot_column_profiles(

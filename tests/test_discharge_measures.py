@@ -132,18 +132,18 @@ def test_sample_differences_compare_the_samples_both_curves_hold():
 
 def test_read_curve_accepts_both_abscissa_names(tmp_path):
     a = tmp_path / "a.csv"
-    a.write_text("sample,mass_discharged,fines_fraction,normalized_fines\n1,0.5,0.2,1.0\n2,1.0,0.3,1.5\n")
+    a.write_text("sample,mass_discharged,fines_fraction,normalized_fines\n1,0.5,0.2,1.0\n2,0.75,0.2,1.0\n3,1.0,0.3,1.5\n")
     x, y = read_curve(a)
-    np.testing.assert_allclose(x, [0.5, 1.0])
+    np.testing.assert_allclose(x, [0.5, 0.75, 1.0])
     b = tmp_path / "b.csv"
-    b.write_text("sample,mass_discharged_mid,fines_fraction,normalized_fines\n1,0.25,0.2,1.0\n2,0.75,0.3,1.5\n")
-    np.testing.assert_allclose(read_curve(b)[0], [0.25, 0.75])
+    b.write_text("sample,mass_discharged_mid,fines_fraction,normalized_fines\n1,0.25,0.2,1.0\n2,0.5,0.2,1\n3,0.75,0.3,1.5\n")
+    np.testing.assert_allclose(read_curve(b)[0], [0.25, 0.5, 0.75])
     bad = tmp_path / "bad.csv"
     bad.write_text("x,y\n1,2\n")
     with pytest.raises(ValueError, match="mass_discharged"):
         read_curve(bad)
     text = tmp_path / "text.csv"
-    text.write_text("mass_discharged,normalized_fines\n0.1,abc\n0.2,1\n")
+    text.write_text("mass_discharged,normalized_fines\n0.1,abc\n0.2,1\n0.3,1\n")
     with pytest.raises(ValueError, match="line 2"):
         read_curve(text)
 
