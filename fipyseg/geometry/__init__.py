@@ -4,7 +4,7 @@ Lengths are in metres.  See :mod:`fipyseg.geometry.shapes` for the
 coordinate conventions and boundary names.
 """
 
-from fipyseg.geometry.builder import build_mesh, cell_size_for_cells, target_cell_size
+from fipyseg.geometry.builder import build_mesh, cell_size_for_cells, estimate_cells, target_cell_size
 from fipyseg.geometry.mesh import (
     AxisymmetricGmsh2D,
     MeshReport,
@@ -54,6 +54,7 @@ __all__ = [
     "build_mesh",
     "cell_size_for_cells",
     "classify_boundaries",
+    "estimate_cells",
     "list_geometry_presets",
     "load_mesh",
     "make_mesh",

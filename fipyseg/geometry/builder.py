@@ -10,9 +10,14 @@ elements and ignores the rest.
 
 from __future__ import annotations
 
+import ctypes
 import itertools
 import math
 import os
+import pickle
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import gmsh
@@ -27,10 +32,12 @@ from fipyseg.geometry.shapes import (
 )
 
 __all__ = [
+    "IN_PROCESS_CELLS",
     "OUTLET_GRADING_WIDTHS",
     "WALL_GRADING_CELLS",
     "build_mesh",
     "cell_size_for_cells",
+    "estimate_cells",
     "target_cell_size",
 ]
 
@@ -41,6 +48,12 @@ OUTLET_GRADING_WIDTHS = 3.0
 #: Distance over which the wall refinement grades back to the global cell
 #: size, in global cell sizes.
 WALL_GRADING_CELLS = 3.0
+
+#: Meshes expected (:func:`estimate_cells`) to have more cells than this are
+#: generated in a child process, which a Ctrl-C stops at once; smaller ones,
+#: about a second of gmsh on one core (20,000 cells a second with the
+#: smoothing passes of :func:`build_mesh`), in this process.
+IN_PROCESS_CELLS = 20_000
 
 _ELEMENTS = ("triangle", "quad")
 
@@ -173,6 +186,88 @@ def cell_size_for_cells(geometry: Geometry, n_cells: int) -> float:
     return math.exp(0.5 * (lo + hi))
 
 
+#: Area of an equilateral triangle over the square of its edge: the cell of
+#: edge ``h`` that gmsh's Frontal-Delaunay triangles approximate.
+_EQUILATERAL = math.sqrt(3.0) / 4.0
+
+
+def _ramp_cells(length: float, growth: float, fraction: float, span: float) -> float:
+    """Cells added by one refinement ramp beyond those at the global size.
+
+    Lengths are in global cell sizes. The ramp's size grows linearly from
+    ``fraction`` on the refined curves to 1 at distance ``span``; the curve
+    at distance ``d`` inside the domain is taken as ``length + growth * d``
+    long (``growth`` is the angle, rad, the domain opens round the curves'
+    free ends). The integral of ``1 / (equilateral * size^2)`` over that
+    band, less the same band at the global size, in closed form.
+    """
+    if not fraction < 1.0:
+        return 0.0
+    f = fraction
+    # the integrals of (f + b d)^-2 - 1 and of d ((f + b d)^-2 - 1) over [0, span], b = (1 - f) / span
+    strip = length * span * (1.0 / f - 1.0)
+    fan = growth * span * span * ((math.log(1.0 / f) + f - 1.0) / (1.0 - f) ** 2 - 0.5)
+    return (strip + fan) / _EQUILATERAL
+
+
+def estimate_cells(geometry: Geometry, element: str | None = None) -> int:
+    """Expected number of cells of :func:`build_mesh` for `geometry`, without meshing.
+
+    Cheap (closed form, no sampling), so it can guard a request before gmsh
+    runs. A :class:`ColumnGeometry` gives its exact ``cells_high *
+    cells_wide``. Otherwise the planar area is divided by the area of an
+    equilateral triangle of the global cell size (a square of it for
+    ``element="quad"``), and a silo's outlet and wall refinement ramps add
+    the cells of their graded bands near the outlet and the walls. The bands
+    are taken as straight strips along the refined curves widened by the
+    angle the hopper opens at the outlet's ends (where the two bands meet,
+    both are counted), and half a cell is added per boundary edge. On the
+    presets, planar and axisymmetric, and on silos with stronger outlet or
+    wall refinement the estimate is within 5 % of gmsh's count
+    (``tests/test_resources.py`` holds it to 10 %).
+
+    Parameters
+    ----------
+    geometry : SiloGeometry, ColumnGeometry, HopperSectorGeometry, RectangleGeometry or DiskGeometry
+        Domain description (m).
+    element : {"triangle", "quad"}, optional
+        As for :func:`build_mesh`.
+
+    Returns
+    -------
+    int
+        Estimated number of 2D cells, at least 1 and at most ``sys.maxsize``.
+    """
+    if isinstance(geometry, ColumnGeometry):
+        return geometry.cells_high * geometry.cells_wide
+    h = geometry.cell_size
+    shape = 1.0 if element == "quad" else _EQUILATERAL  # cell area over h^2
+    area = geometry.planar_area() / h / h  # in cell sizes squared (h * h could round to zero)
+    cells = area / shape
+    # the boundary's half cells: the cells along the boundary are cut to fit it, so there are more of
+    # them than the area alone gives, about half a cell per boundary edge on the presets' meshes
+    cells += 0.5 * sum(s.length for s in geometry.segments()) / h
+    if isinstance(geometry, SiloGeometry):
+        refined = 0.0
+        smallest = 1.0
+        if geometry.outlet_refinement < 1.0:
+            ends = 1 if geometry.axisymmetric else 2
+            outlet = geometry.outlet_radius if geometry.axisymmetric else geometry.outlet_width
+            growth = ends * math.radians(geometry.hopper_half_angle)
+            span = OUTLET_GRADING_WIDTHS * geometry.outlet_width / h
+            refined += _ramp_cells(outlet / h, growth, geometry.outlet_refinement, span)
+            smallest = min(smallest, geometry.outlet_refinement)
+        if geometry.wall_refinement < 1.0:
+            walls = sum(s.length for s in geometry.segments() if s.name == "wall")
+            refined += _ramp_cells(walls / h, 0.0, geometry.wall_refinement, WALL_GRADING_CELLS)
+            smallest = min(smallest, geometry.wall_refinement)
+        # the ramps' cells are counted as triangles; no more cells than if all of the domain had the smallest size
+        cells = min(cells + refined * _EQUILATERAL / shape, area / shape / smallest / smallest)
+    if not cells < sys.maxsize:  # also inf: a cell size next to nothing
+        return sys.maxsize
+    return max(1, math.ceil(cells))
+
+
 def _oriented_segments(segments: list[Segment]) -> list[tuple[Segment, bool]]:
     """Pair each segment with True if it is traversed from its first end point.
 
@@ -302,7 +397,10 @@ def build_mesh(geometry: Geometry, path: str | Path, *, element: str | None = No
     -----
     Same input gives a byte-identical file.  If the caller already holds a
     gmsh session it is reused (a separate model is added and removed
-    again), but the options set here stay set.
+    again), but the options set here stay set.  Otherwise a mesh expected
+    to have more than :data:`IN_PROCESS_CELLS` cells is generated in a child
+    process, so that a Ctrl-C (KeyboardInterrupt) stops it at once; the
+    partial file is removed either way.
     """
     if element is not None and element not in _ELEMENTS:
         raise ValueError(f"element must be one of {_ELEMENTS}, got {element!r}")
@@ -313,18 +411,34 @@ def build_mesh(geometry: Geometry, path: str | Path, *, element: str | None = No
     geometry.validate()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.stem}.{os.getpid()}.partial.msh")
+    try:
+        if gmsh.isInitialized() or estimate_cells(geometry, element) <= IN_PROCESS_CELLS:
+            _write_mesh(geometry, element, partial)
+        else:
+            _write_mesh_in_child(geometry, element, partial)
+        # gmsh picks the format from the extension, so the temporary file
+        # keeps ".msh"; the rename makes the final file appear atomically.
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
+    return path
 
+
+def _write_mesh(geometry: Geometry, element: str | None, target: Path) -> None:
+    """Mesh `geometry` with gmsh in this process and write it to `target` (msh2)."""
     owns_session = not gmsh.isInitialized()
     if owns_session:
         # No config files, so a user's gmshrc cannot change the mesh; not
         # interruptible, because installing a SIGINT handler fails outside
-        # the main thread.
+        # the main thread (and gmsh's would kill the process without any
+        # clean-up): a Ctrl-C is seen once gmsh returns, which
+        # IN_PROCESS_CELLS keeps short.
         gmsh.initialize(readConfigFiles=False, interruptible=False)
         previous_model = None
     else:
         previous_model = gmsh.model.getCurrent()
     model_name = f"fipyseg-{os.getpid()}-{id(geometry)}"
-    partial = path.with_name(f".{path.stem}.{os.getpid()}.partial.msh")
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.model.add(model_name)
@@ -333,12 +447,8 @@ def build_mesh(geometry: Geometry, path: str | Path, *, element: str | None = No
         gmsh.option.setNumber("Mesh.MshFileVersion", 2.2)
         gmsh.option.setNumber("Mesh.Binary", 0)
         gmsh.option.setNumber("Mesh.SaveAll", 0)
-        # gmsh picks the format from the extension, so the temporary file
-        # keeps ".msh"; the rename makes the final file appear atomically.
-        gmsh.write(str(partial))
-        os.replace(partial, path)
+        gmsh.write(str(target))
     finally:
-        partial.unlink(missing_ok=True)
         if owns_session:
             gmsh.finalize()
         else:
@@ -347,7 +457,57 @@ def build_mesh(geometry: Geometry, path: str | Path, *, element: str | None = No
                 gmsh.model.remove()
             if previous_model in gmsh.model.list():
                 gmsh.model.setCurrent(previous_model)
-    return path
+
+
+_CHILD = "from fipyseg.geometry.builder import _child_main; _child_main()"
+
+
+def _write_mesh_in_child(geometry: Geometry, element: str | None, target: Path) -> None:
+    """:func:`_write_mesh` in a child process, killed if this one is interrupted (or fails) meanwhile.
+
+    gmsh's meshing loop is C++ and does not return to Python, so in this
+    process a Ctrl-C would wait for the whole mesh; the parent instead waits
+    for the child, sees the KeyboardInterrupt at once and kills the child.
+    """
+    root = str(Path(__file__).resolve().parents[2])  # the folder holding the fipyseg package
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    payload = pickle.dumps((geometry, element, str(target), os.getpid()))
+    child = subprocess.Popen(
+        [sys.executable, "-c", _CHILD],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=env,
+    )
+    try:
+        _, err = child.communicate(payload)
+    except BaseException:
+        child.kill()
+        child.wait()
+        raise
+    if child.returncode != 0:
+        lines = err.decode(errors="replace").strip().splitlines()
+        raise RuntimeError(
+            f"gmsh failed in its child process (exit code {child.returncode}): {lines[-1] if lines else 'no message'}"
+        )
+
+
+def _child_main() -> None:
+    """Entry point of the meshing child process: arguments pickled on standard input, errors on standard error."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the child
+    geometry, element, target, parent = pickle.loads(sys.stdin.buffer.read())
+    try:  # Linux: die with the parent, also when it is killed without a chance to kill the child
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (AttributeError, OSError, TypeError):  # no prctl (not Linux)
+        pass
+    if os.getppid() != parent:  # the parent died before prctl
+        raise SystemExit(1)
+    try:
+        _write_mesh(geometry, element, Path(target))
+    except Exception as exc:
+        sys.stderr.write(f"{type(exc).__name__}: {exc}\n")
+        raise SystemExit(1) from None
 
 
 def _build_model(geometry: Geometry, element: str | None) -> None:

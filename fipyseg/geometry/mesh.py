@@ -506,6 +506,7 @@ def make_mesh(
     *,
     element: str | None = None,
     filename: str = "mesh.msh",
+    max_cells: int | None = None,
 ) -> SiloMesh:
     """Generate ``directory/filename`` with :func:`build_mesh` and load it.
 
@@ -519,11 +520,24 @@ def make_mesh(
         See :func:`~fipyseg.geometry.builder.build_mesh`.
     filename : str, optional
         Name of the mesh file.
+    max_cells : int, optional
+        Refuse, before anything is made, a mesh expected to have more cells
+        (:func:`~fipyseg.geometry.builder.estimate_cells`); default
+        :data:`fipyseg.resources.DEFAULT_MAX_CELLS`, as ``limits.max_cells``.
 
     Returns
     -------
     SiloMesh
+
+    Raises
+    ------
+    fipyseg.errors.SceneError
+        ``limits.max_cells``, if the expected cell count is above `max_cells`.
     """
+    from fipyseg.resources import DEFAULT_MAX_CELLS, check_cells  # imports this package
+
+    if isinstance(geometry, Geometry):  # build_mesh refuses anything else
+        check_cells(geometry, DEFAULT_MAX_CELLS if max_cells is None else max_cells, element=element)
     path = build_mesh(geometry, Path(directory) / filename, element=element)
     return load_mesh(geometry, path)
 
