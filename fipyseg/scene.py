@@ -31,10 +31,13 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import tomli_w
 
 from .core.registry import Param
 from .core.submodel import Submodel
@@ -43,6 +46,7 @@ from .errors import SceneError
 from .geometry import ColumnGeometry, DiskGeometry, HopperSectorGeometry, RectangleGeometry, SiloGeometry
 from .geometry.presets import RESOLUTIONS, preset_info
 from .physics import DiffusionModel, KLaw, Mixture, PercolationModel
+from .resources import DEFAULT_MAX_CELLS, check_cells, check_resources
 from .silo import DISCHARGE_SCHEMA, MAP_FRACTIONS, check_map_fractions, discharge_presets
 
 GEOMETRY_KINDS: dict[str, type] = {
@@ -59,6 +63,13 @@ SCHEMA: dict[str, dict[str, Param]] = {
     "scene": {
         "name": Param("custom", str, doc="scene name"),
         "description": Param("", str, doc="one-line description"),
+        "resolution": Param(
+            None,
+            str,
+            choices=tuple(RESOLUTIONS),
+            doc="the resolution the geometry values are at (every run records it): a geometry.kind table is then "
+            "meshed as written, a geometry.preset taken at this resolution, and --resolution must agree",
+        ),
     },
     "mixture": {
         "d_fine": Param(0.521e-3, float, 0.0, 1.0, open_low=True, unit="m", doc="fine diameter"),
@@ -100,8 +111,30 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "times": Param(24, int, 1, 100000, doc="number of evenly spaced output times"),
         "fields": Param(True, bool, doc="write VTK fields at output times"),
         "figures": Param(True, bool, doc="write PNG figures"),
-        "checkpoint_seconds": Param(60.0, float, 0.0, None, unit="s", doc="wall time between checkpoints (0: none)"),
+        "checkpoint_seconds": Param(
+            60.0,
+            float,
+            0.0,
+            None,
+            unit="s",
+            doc="longest wall time between checkpoints (0: none by wall time); the first comes after 5 s (or this, "
+            "if shorter), each next one after 50 times the last one's writing time (at most 2 % of the run), "
+            "at least 5 s and at most this",
+        ),
         "checkpoint_steps": Param(0, int, 0, None, doc="steps between checkpoints (0: by wall time only)"),
+    },
+    # checked before meshing against the estimate of fipyseg.resources.check_resources
+    "limits": {
+        "max_cells": Param(DEFAULT_MAX_CELLS, int, 1, None, doc="refuse a mesh expected to have more cells"),
+        "max_memory_gib": Param(
+            None,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="GiB",
+            doc="refuse a run expected to need more memory (default: what the machine has available)",
+        ),
     },
 }
 
@@ -135,12 +168,16 @@ class Scene:
         The geometry at the requested resolution.
     mixture
         The binary mixture.
+    warnings
+        What is legal but odd in the scene, one line each (the run prints
+        them and records them in ``summary.json``).
     """
 
     data: dict[str, Any]
     geometry: Any
     mixture: Mixture
     resolution: str = "default"
+    warnings: list[str] = dataclasses.field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -153,7 +190,7 @@ def read_scene_file(path: str | Path) -> dict[str, Any]:
     """Parse a TOML scene file into nested dicts; :class:`SceneError` on failure."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")  # a leading byte-order mark is not TOML
     except FileNotFoundError:
         raise SceneError("scene", f"file {str(p)!r} does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -228,7 +265,50 @@ def _check_t_end(value: Any) -> float | str:
     return float(value)
 
 
-def _geometry(data: dict[str, Any], resolution: str) -> Any:
+def scene_resolution(recorded: str | None, requested: str | None) -> str:
+    """The resolution a scene is built at: ``recorded`` (``scene.resolution``) if given, else ``requested``.
+
+    ``None`` for ``requested`` means not given (then ``recorded``, else
+    ``"default"``). A ``requested`` resolution other than the recorded one
+    is a conflict: :class:`SceneError`.
+    """
+    if requested is not None and requested not in RESOLUTIONS:
+        raise SceneError("--resolution", f"must be one of {', '.join(RESOLUTIONS)}, got {requested!r}")
+    if recorded is None:
+        return requested or "default"
+    if requested is not None and requested != recorded:
+        raise SceneError(
+            "--resolution",
+            f"the scene records scene.resolution = {recorded!r} and is meshed as written; "
+            f"leave --resolution out (or give {recorded}), got {requested!r}",
+        )
+    return recorded
+
+
+def recorded_resolution(source: str, assignments: list[str] | None = None) -> str | None:
+    """The ``scene.resolution`` a preset or scene file records (after ``assignments``), else None.
+
+    A file that cannot be read or holds no valid resolution gives None: its
+    validation reports the problem.
+    """
+    if source in SCENE_PRESETS:
+        data: Any = SCENE_PRESETS[source]
+    else:
+        try:
+            data = read_scene_file(source)
+        except SceneError:
+            return None
+    try:
+        data = apply_assignments(data, assignments or [])
+    except SceneError:
+        return None
+    sec = data.get("scene")
+    value = sec.get("resolution") if isinstance(sec, dict) else None
+    return value if isinstance(value, str) and value in RESOLUTIONS else None
+
+
+def _geometry(data: dict[str, Any], resolution: str, as_written: bool = False) -> Any:
+    """The geometry of a scene at ``resolution``; ``as_written``: a ``kind`` table without the resolution factor."""
     sec = dict(_section(data, "geometry"))
     if resolution not in RESOLUTIONS:
         raise SceneError("--resolution", f"must be one of {', '.join(RESOLUTIONS)}, got {resolution!r}")
@@ -273,7 +353,7 @@ def _geometry(data: dict[str, Any], resolution: str) -> Any:
             if missing:
                 raise SceneError(f"geometry.{missing[0]}", "is required")
             geo = cls(**sec)
-            factor = RESOLUTIONS[resolution]
+            factor = 1.0 if as_written else RESOLUTIONS[resolution]
             if factor != 1.0:
                 geo = geo.with_cell_size(geo.cell_size * factor)
         else:
@@ -332,8 +412,13 @@ def _submodel_section(data: dict[str, Any], name: str) -> dict[str, Any] | None:
     return {"model": cls.name, **cls.resolve_params(sec, name)}
 
 
-def validate_scene(data: dict[str, Any], resolution: str = "default") -> Scene:
+def validate_scene(data: dict[str, Any], resolution: str | None = None) -> Scene:
     """Check a scene (nested dicts) and resolve every default.
+
+    ``resolution`` is ``"coarse"``, ``"default"`` or ``"fine"``; None: the
+    one the scene records (``scene.resolution``), else ``"default"``. A scene
+    that records a resolution is meshed as written and refuses another one.
+    The resolved scene records the resolution it was built at.
 
     Raises
     ------
@@ -347,13 +432,16 @@ def validate_scene(data: dict[str, Any], resolution: str = "default") -> Scene:
     if unknown:
         raise SceneError(unknown[0], f"unknown section (allowed: {', '.join(sorted(known))})")
     resolved: dict[str, Any] = {name: _check_fixed(data, name) for name in SCHEMA}
+    recorded = resolved["scene"]["resolution"]
+    resolution = scene_resolution(recorded, resolution)
+    resolved["scene"]["resolution"] = resolution
     mx = resolved["mixture"]
     if mx["d_fine"] >= mx["d_coarse"]:
         raise SceneError(
             "mixture.d_fine", f"must be smaller than mixture.d_coarse ({mx['d_coarse']:g} m), got {mx['d_fine']:g} m"
         )
     mixture = Mixture(mx["d_fine"], mx["d_coarse"], mx["omega0"], mx["rho_bulk"])
-    geometry = _geometry(data, resolution)
+    geometry = _geometry(data, resolution, as_written=recorded is not None)
     resolved["geometry"] = _geometry_table(data, geometry)
     for name in ("domain", "flow", "rheology", "energy"):
         sec = _submodel_section(data, name)
@@ -375,7 +463,85 @@ def validate_scene(data: dict[str, Any], resolution: str = "default") -> Scene:
         resolved["discharge"] = _check_discharge(data)
     elif "discharge" in data:
         raise SceneError("discharge", "only a silo with a flow solver (flow.model = 'navier_stokes') discharges")
-    return Scene(data=resolved, geometry=geometry, mixture=mixture, resolution=resolution)
+    warnings = _check_fill(resolved, geometry)
+    check_resources(geometry, resolved["limits"])  # last: every value is known to be valid
+    return Scene(data=resolved, geometry=geometry, mixture=mixture, resolution=resolution, warnings=warnings)
+
+
+def _check_fill(resolved: dict[str, Any], geometry: Any) -> list[str]:
+    """Refuse a fill that holds nothing or overflows the domain, and a sample larger than the fill; warnings.
+
+    Checks ``domain.fill_height`` (m, above the outlet of a silo) of a flat
+    fill and the ``discharge`` sampling against the fill's volume.
+    """
+    warnings: list[str] = []
+    domain = resolved["domain"]
+    flat = domain["model"] == "fixed_domain" or (
+        domain["model"] == "conservative_level_set" and domain.get("initial_shape", "flat") == "flat"
+    )
+    fill = domain.get("fill_height") if flat else None
+    discharge = is_discharge(resolved, geometry)
+    if discharge and fill is None:
+        raise SceneError(
+            "domain.fill_height",
+            f"is required for a silo discharge: the height of the fill above the outlet, at most the top of the "
+            f"silo ({geometry.top_height:.4g} m)",
+        )
+    if fill is None:
+        return warnings
+    bottom, top = geometry.bounding_box()[1], geometry.top_height
+    if not fill > bottom:
+        where = "the outlet" if isinstance(geometry, SiloGeometry) else f"the bottom of the domain (y = {bottom:.4g} m)"
+        raise SceneError("domain.fill_height", f"must be above {where}: a fill at {fill:g} m holds nothing")
+    if fill > top:
+        what = "silo" if isinstance(geometry, SiloGeometry) else "domain"
+        raise SceneError("domain.fill_height", f"must be at most the top of the {what} ({top:.4g} m), got {fill:g} m")
+    if not discharge:
+        return warnings
+    # the level set's interface is about two cells thick; a thinner bed is not there on the mesh
+    outlet_cell = geometry.cell_size * geometry.outlet_refinement
+    if fill < 2.0 * outlet_cell:
+        raise SceneError(
+            "domain.fill_height",
+            f"{fill:g} m is less than two cells ({2.0 * outlet_cell:.3g} m at the outlet) above the outlet, "
+            "too thin a bed for the mesh; fill higher or refine geometry.cell_size",
+        )
+    if fill <= geometry.hopper_height:
+        warnings.append(
+            f"domain.fill_height = {fill:g} m ends inside the hopper (its top is at {geometry.hopper_height:.4g} m): "
+            "the bin is empty"
+        )
+    cfg = resolved["discharge"]
+    volume = geometry.volume_below(fill)
+    unit = "m^3" if geometry.axisymmetric else "m^2 per unit depth"
+    sample = cfg["sample_volume"]
+    if sample is not None and sample > volume:
+        raise SceneError(
+            "discharge.sample_volume",
+            f"{sample:g} {unit} is more than the fill holds ({volume:.4g} {unit} below domain.fill_height = "
+            f"{fill:g} m); give a smaller sample or fill higher",
+        )
+    if sample is not None and sample > cfg["stop_fraction"] * volume:
+        warnings.append(
+            f"discharge.sample_volume = {sample:g} {unit} is more than leaves before the run stops "
+            f"({cfg['stop_fraction']:g} of {volume:.4g} {unit}): no whole sample is cut"
+        )
+    return warnings
+
+
+def validate_geometry(data: dict[str, Any], resolution: str | None = None) -> tuple[Any, str]:
+    """The geometry of a scene and the resolution it is at, checking only ``[geometry]`` and ``[scene]``.
+
+    ``resolution`` as for :func:`validate_scene`. For previewing a mesh
+    (``fipyseg mesh``) without a whole scene.
+    """
+    if not isinstance(data, dict):
+        raise SceneError("scene", "must be a TOML table")
+    recorded = _check_fixed(data, "scene")["resolution"]
+    resolution = scene_resolution(recorded, resolution)
+    geometry = _geometry(data, resolution, as_written=recorded is not None)
+    check_cells(geometry, _check_fixed(data, "limits")["max_cells"])  # before any folder is made
+    return geometry, resolution
 
 
 def is_discharge(resolved: dict[str, Any], geometry: Any) -> bool:
@@ -486,8 +652,11 @@ SCENE_PRESETS.update(dem_presets())
 MESH_ONLY_PRESETS = ("short-funnel", "short-mass", "tall-funnel", "tall-mass")
 
 
-def load_scene(source: str, assignments: list[str] | None = None, resolution: str = "default") -> Scene:
-    """A scene from a preset name or a TOML file, with ``--set`` assignments applied."""
+def load_scene(source: str, assignments: list[str] | None = None, resolution: str | None = None) -> Scene:
+    """A scene from a preset name or a TOML file, with ``--set`` assignments applied.
+
+    ``resolution``: see :func:`validate_scene` (None: the one the scene records, else ``"default"``).
+    """
     if source in SCENE_PRESETS:
         data = copy.deepcopy(SCENE_PRESETS[source])
     elif source in MESH_ONLY_PRESETS:
@@ -505,32 +674,31 @@ def load_scene(source: str, assignments: list[str] | None = None, resolution: st
 
 
 # -- writing ------------------------------------------------------------------------------
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value) if not (isinstance(value, float) and math.isinf(value)) else ("inf" if value > 0 else "-inf")
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+def _without_none(value: Any) -> Any:
+    """``value`` with every ``None`` left out of its tables, recursively (lists keep their length)."""
+    if isinstance(value, dict):
+        return {k: _without_none(v) for k, v in value.items() if v is not None}
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} to TOML")
+        return [_without_none(v) for v in value]
+    return value
 
 
-def dump_toml(data: dict[str, Any]) -> str:
-    """Nested dicts of scalars as TOML text (``None`` values are left out: they mean 'derived')."""
-    lines: list[str] = []
+def dump_toml(data: dict[str, Any], header: str = "") -> str:
+    """Nested dicts of strings, numbers, booleans and lists as TOML text.
 
-    def table(prefix: str, node: dict[str, Any]) -> None:
-        scalars = {k: v for k, v in node.items() if not isinstance(v, dict) and v is not None}
-        subs = {k: v for k, v in node.items() if isinstance(v, dict)}
-        if prefix:
-            lines.append(f"[{prefix}]")
-        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
-        if prefix:
-            lines.append("")
-        for k, v in subs.items():
-            table(f"{prefix}.{k}" if prefix else k, v)
+    ``None`` values are left out (they mean 'derived'). Any string, a name
+    with a newline, quotes, backslashes or non-ASCII letters included, reads
+    back unchanged with :mod:`tomllib`. ``header``, if given, opens the text
+    as comment lines (``# ...``; control characters become spaces).
 
-    table("", data)
-    return "\n".join(lines).rstrip() + "\n"
+    Raises
+    ------
+    TypeError
+        For a value TOML cannot hold.
+    """
+    text = tomli_w.dumps(_without_none(data))
+    if header:
+        # a comment may hold no control character but the tab
+        lines = (re.sub(r"[\x00-\x08\x0a-\x1f\x7f]", " ", line) for line in header.splitlines())
+        text = "".join(f"# {line}".rstrip() + "\n" for line in lines) + text
+    return text
