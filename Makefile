@@ -39,13 +39,14 @@ MUMPS_LDLIBS ?= -ldmumps_seq -lmumps_common_seq -lpord_seq -lmpiseq_seq
 MUMPS_APT_PACKAGES := libmumps-seq-dev libopenblas0-pthread
 APT_INSTALL := DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends
 
-.PHONY: help run test lint bench docs petsc clean distclean
+.PHONY: help run test test-fast lint bench docs petsc clean distclean
 .DEFAULT_GOAL := help
 
 help:
 	@echo "make run        set up $(VENV) if needed, install, run a scene"
 	@echo "                (SCENE=$(SCENE) RESOLUTION=$(RESOLUTION) OUT=results/<scene>-<time>)"
 	@echo "make test       run the test suite (PYTEST_ARGS=tests/physics runs a part)"
+	@echo "make test-fast  the tests not marked slow"
 	@echo "make lint       ruff check fipyseg tests examples bench"
 	@echo "make bench      run bench/run_all.py"
 	@echo "make docs       build the HTML documentation into docs/_build/html"
@@ -87,7 +88,10 @@ run: $(STAMP) $(MUMPS_LIB)
 	$(BIN)/fipyseg run $(SCENE) --out $(OUT) --resolution $(RESOLUTION)
 
 test: $(STAMP) $(MUMPS_LIB)
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q --durations=25 $(PYTEST_ARGS)
+
+test-fast: $(STAMP) $(MUMPS_LIB)
+	$(BIN)/python -m pytest -q --durations=25 -m "not slow" $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check $(LINT_PATHS)

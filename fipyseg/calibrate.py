@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import json
 import math
 import multiprocessing
 import os
@@ -47,6 +46,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .errors import FipysegError, SceneError
+from .outdir import check_target, write_marker
 
 if TYPE_CHECKING:  # numpy and the run machinery load when a calibration starts, not with the command line
     import numpy as np
@@ -63,8 +63,6 @@ DEFAULT_XTOL = 0.01
 DEFAULT_MAX_EVALUATIONS = 20
 #: NRMSE (%) given to the minimiser for a run that failed (it is recorded as failed, not as this value)
 FAILED_RUN_NRMSE = 1e4
-#: reference points further than this (fraction discharged, -) outside the simulated samples are reported
-COVERAGE_SLACK = 0.01
 #: written before the user's --set: evaluation runs skip the VTK fields, the per-run figures and checkpoints
 EVALUATION_DEFAULTS = ("output.fields=false", "output.figures=false", "output.checkpoint_seconds=0")
 
@@ -79,6 +77,8 @@ CALIBRATION_COLUMNS = (
     "evaluations",
     "converged",
     "message",
+    "coverage",
+    "warning",
 )
 EVALUATION_COLUMNS = ("case", "K", "nrmse", "run_dir", "wall_s", "error")
 CASE_FILE_KEYS = ("name", "scene", "reference", "set")
@@ -161,6 +161,13 @@ class CaseResult:
         The minimiser met its tolerance inside the bounds.
     message
         Why not converged, or what to note.
+    coverage
+        Share of the reference's span of mass discharged that the best run's
+        samples cover (0..1, :func:`fipyseg.discharge.compare_curves`); None
+        if every run failed.
+    warning
+        Set when the best run covers less of the reference than it spans (the
+        points beyond its last sample are scored against that sample), or "".
     """
 
     case: CalibrationCase
@@ -171,6 +178,8 @@ class CaseResult:
     evaluations: list[Evaluation] = field(default_factory=list)
     converged: bool = False
     message: str = ""
+    coverage: float | None = None
+    warning: str = ""
 
     @property
     def best_run(self) -> Path | None:
@@ -325,7 +334,7 @@ def read_case_file(
     """
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        data = tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a leading byte-order mark is no TOML
     except FileNotFoundError:
         raise SceneError("--cases", f"file {str(p)!r} does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -422,7 +431,10 @@ def outlet_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """The outlet curve of a finished discharge run: sample midpoints (-) and normalised fines (-)."""
     from .discharge import read_outlet, sample_midpoints
 
-    rows = read_outlet(Path(run_dir) / "outlet.csv")
+    try:
+        rows = read_outlet(Path(run_dir) / "outlet.csv")
+    except ValueError as exc:  # a damaged outlet.csv: the run counts as failed
+        raise FipysegError(str(exc)) from None
     if not rows:
         raise FipysegError(f"{run_dir}/outlet.csv holds no samples (nothing was discharged)")
     return sample_midpoints(rows)
@@ -486,10 +498,12 @@ def calibrate_case(
     -------
     The best K (signed, -) and NRMSE (%), every evaluation, and whether the
     minimiser converged inside the bounds (a minimum on a bound, a cap reached,
-    or an NRMSE that does not change with K are reported as not converged).
+    or an NRMSE that does not change with K are reported as not converged),
+    and how much of the reference the best run covers (``coverage``, ``warning``).
     """
-    import numpy as np
     from scipy.optimize import minimize_scalar
+
+    from .discharge import compare_curves, read_outlet
 
     lo, hi = check_bounds(bounds)
     check_settings(xtol, max_evaluations, None)
@@ -540,14 +554,14 @@ def calibrate_case(
     result.converged = not notes
     if failed:
         notes.append(f"{failed} run(s) failed (see evaluations.csv)")
-    sim_x, _ = outlet_curve(best.run_dir)
-    outside = int(np.sum((info.ref_x > sim_x.max() + COVERAGE_SLACK) | (info.ref_x < sim_x.min() - COVERAGE_SLACK)))
-    if outside:
-        notes.append(
-            f"{outside} of {info.ref_x.size} reference points lie outside the best run's samples "
-            f"({sim_x.min():.3g}-{sim_x.max():.3g} discharged; the runs stop at {info.stop_fraction:g} or when the "
-            "outflow stalls) and are compared with the nearest sample"
+    scores = compare_curves(read_outlet(best.run_dir / "outlet.csv"), *reference)
+    result.coverage = scores["coverage"]["fraction"]
+    if scores["warning"]:
+        result.warning = (
+            f"best run: {scores['warning']} (the runs stop at {info.stop_fraction:g} discharged or where the "
+            "outflow stalls)"
         )
+        notes.append(result.warning)
     result.message = "; ".join(notes)
     return result
 
@@ -639,16 +653,9 @@ class _Display:
             self._progress.stop()
 
 
-def _check_out(out: Path, force: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise SceneError("--out", f"{str(out)!r} exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()):
-        if not force:
-            raise SceneError("--out", f"{str(out)!r} exists and is not empty (use --force to replace it)")
-        if not (out / "settings.json").is_file():
-            raise SceneError(
-                "--out", f"{str(out)!r} is not a calibration folder (no settings.json): --force replaces only those"
-            )
+def _check_out(out: Path, force: bool) -> Path:
+    """The resolved calibration folder; an existing one is replaced only with ``force`` and fipyseg's marker."""
+    return check_target(out, force, flag="--force")
 
 
 def calibrate(
@@ -697,11 +704,16 @@ def calibrate(
     bounds = check_bounds(bounds)
     check_settings(xtol, max_evaluations, jobs)
     infos = [inspect_case(c) for c in cases]
-    _check_out(out, force)
+    _warn_short_runs(cases, infos)
+    out = _check_out(out, force)
 
-    if out.exists():
+    if out.is_dir() and any(out.iterdir()):  # checked: an earlier result of fipyseg's
         shutil.rmtree(out)
-    (out / "runs").mkdir(parents=True)
+    try:
+        (out / "runs").mkdir(parents=True, exist_ok=True)
+        write_marker(out, "calibration")
+    except OSError as exc:
+        raise SceneError("--out", f"cannot create {str(out)!r}: {exc.strerror or exc}") from None
     settings = {
         "bounds_abs_K": list(bounds),
         "xtol": xtol,
@@ -714,7 +726,7 @@ def calibrate(
         ],
         "command": sys.argv,
     }
-    (out / "settings.json").write_text(json.dumps(settings, indent=2) + "\n")
+    (out / "settings.json").write_text(_json_text(settings))
     kwargs = {"bounds": bounds, "xtol": xtol, "max_evaluations": max_evaluations}
     n_jobs = jobs if jobs is not None else min(len(cases), os.cpu_count() or 1)
     n_jobs = max(1, min(n_jobs, len(cases)))
@@ -751,23 +763,48 @@ def calibrate(
     if correlation is not None:
         used = [r for r in ordered if r.converged or (fit_unconverged and math.isfinite(r.K_best))]
         (out / "correlation.json").write_text(
-            json.dumps(
+            _json_text(
                 {
                     "law": "K = a + b * omega0",
                     "a": correlation.a,
                     "b": correlation.b,
                     "r2": correlation.r2,
                     "cases": [
-                        {"case": r.case.name, "omega0": r.omega0, "K": r.K_best, "converged": r.converged} for r in used
+                        {
+                            "case": r.case.name,
+                            "omega0": r.omega0,
+                            "K": r.K_best,
+                            "converged": r.converged,
+                            "coverage": r.coverage,
+                            "warning": r.warning or None,
+                        }
+                        for r in used
                     ],
                     "paper": {"a": 2.4 - 7.9, "b": 7.9, "law": "K = 2.4 - 7.9 (1 - omega0)"},
-                },
-                indent=2,
+                }
             )
-            + "\n"
         )
     _figures(out, ordered, correlation, fit_unconverged)
     return CalibrationResult(out, ordered, correlation, note, time.perf_counter() - start)
+
+
+def _json_text(data: dict[str, Any]) -> str:
+    """Valid JSON (no NaN or Infinity: non-finite numbers are written as null)."""
+    from .output import json_text
+
+    return json_text(data)
+
+
+def _warn_short_runs(cases: Sequence[CalibrationCase], infos: Sequence[_CaseInfo]) -> None:
+    """One line on standard error per case whose runs stop before the end of its reference curve."""
+    for c, i in zip(cases, infos, strict=True):
+        end = float(i.ref_x.max())
+        if i.stop_fraction < end:
+            sys.stderr.write(
+                f"fipyseg: warning: case {c.name!r}: the runs stop at {i.stop_fraction:.1%} discharged "
+                f"(discharge.stop_fraction), the reference goes to {end:.1%}; the points beyond the last sample "
+                "are scored against its value (see the coverage and warning columns of calibration.csv)\n"
+            )
 
 
 def _run_parallel(
@@ -828,6 +865,8 @@ def _write_calibration_csv(path: Path, results: Sequence[CaseResult], out: Path)
                     len(r.evaluations),
                     str(r.converged).lower(),
                     r.message,
+                    "" if r.coverage is None else f"{r.coverage:.4g}",
+                    r.warning,
                 )
             )
 

@@ -7,13 +7,25 @@ allowed, and exit code 2; nothing is written.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Any
 
-from .errors import FipysegError, SceneError
+from .errors import FipysegError, RunInterruptedError, SceneError
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130  #: Ctrl-C (128 + SIGINT)
+
+
+def one_line(text: object) -> str:
+    """``text`` with every character that would break or hide a line (newlines, other controls) escaped."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
+def _say(kind: str, text: object) -> None:
+    """One line on standard error: ``fipyseg: KIND: TEXT``."""
+    sys.stderr.write(f"fipyseg: {kind}: {one_line(text)}\n")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -22,36 +34,53 @@ class _Parser(argparse.ArgumentParser):
     commands: dict[str, argparse.ArgumentParser]
 
     def error(self, message: str) -> None:  # noqa: D102 - argparse API
-        sys.stderr.write(f"fipyseg: error: {message} (see {self.prog} --help)\n")
+        _say("error", f"{message} (see {self.prog} --help)")
         raise SystemExit(EXIT_USAGE)
 
 
 def _parser() -> _Parser:
     p = _Parser(prog="fipyseg", description="Segregation of binary granular mixtures during silo discharge.")
+    p.add_argument("--version", action="version", version=f"fipyseg {_version()}", help="print the version and exit")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p.commands = sub.choices  # the commands' own parsers, by name (for their error messages)
-    sub.add_parser("scenes", help="list the preset scenes and geometries")
-    m = sub.add_parser("mesh", help="write the mesh of a preset (.msh) and a picture of it (.png)")
-    m.add_argument("preset")
-    m.add_argument("--out", required=True, type=Path)
-    m.add_argument("--resolution", default="default", choices=("coarse", "default", "fine"))
-    m.add_argument("--axisymmetric", action="store_true", help="mesh the (r, z) half plane")
-    m.add_argument("--overwrite", action="store_true")
-    r = sub.add_parser("run", help="run a preset scene or a TOML scene file")
-    r.add_argument("scene", nargs="?", help="preset name or FILE.toml")
-    r.add_argument("--out", type=Path)
-    r.add_argument("--resume", type=Path, metavar="DIR", help="continue the interrupted run into DIR")
-    r.add_argument("--resolution", default="default", choices=("coarse", "default", "fine"))
-    r.add_argument(
-        "--set",
-        dest="assignments",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scene value by its dotted path, e.g. mixture.omega0=0.3",
+    s = sub.add_parser(
+        "scenes",
+        help="list the preset scenes and geometries, or show one scene's resolved values",
+        description="Without SCENE: the preset scenes and silo geometries. With SCENE: its values, every default "
+        "resolved, as TOML (a scene file that 'fipyseg run' accepts).",
     )
+    s.add_argument("scene", nargs="?", metavar="SCENE", help="a preset name or FILE.toml whose values to show")
+    _resolution_option(s, "the resolution to resolve SCENE at")
+    _set_option(s, "override a value of SCENE before it is shown, e.g. mixture.omega0=0.3")
+    m = sub.add_parser(
+        "mesh",
+        help="write the mesh of a geometry or scene (.msh) and a picture of it (.png)",
+        description="Mesh a geometry preset, the geometry of a preset scene (e.g. a discharge) or of a scene file, "
+        "with --set to preview a custom geometry; nothing is run.",
+    )
+    m.add_argument("preset", metavar="NAME", help="a geometry preset, a preset scene or FILE.toml")
+    m.add_argument("--out", required=True, type=Path, metavar="DIR", help=_OUT_HELP)
+    _resolution_option(m, "cell size x2, x1 or x0.5")
+    _set_option(m, "override a geometry value by its dotted path, e.g. geometry.cell_size=0.002")
+    m.add_argument("--axisymmetric", action="store_true", help="mesh the (r, z) half plane")
+    m.add_argument("--overwrite", action="store_true", help="replace the earlier result of fipyseg in DIR")
+    r = sub.add_parser(
+        "run",
+        help="run a preset scene or a TOML scene file",
+        description="Run a scene and write its results to a new folder (--out). "
+        "'fipyseg scenes SCENE' shows the values a scene runs with.",
+    )
+    r.add_argument("scene", nargs="?", metavar="SCENE", help="preset name or FILE.toml (see 'fipyseg scenes')")
+    r.add_argument("--out", type=Path, metavar="DIR", help=_OUT_HELP)
+    r.add_argument("--resume", type=Path, metavar="DIR", help="continue the interrupted run into DIR")
+    _resolution_option(r, "cell size x2, x1 or x0.5 of the scene's geometry")
+    _set_option(r, "override a scene value by its dotted path, e.g. mixture.omega0=0.3")
     r.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out directory")
-    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress (by default a bar on a terminal, otherwise a line every 5 s on standard error)",
+    )
     c = sub.add_parser("compare-data", help="NRMSE of a discharge run's outlet curve against a reference curve")
     c.add_argument("run_dir", type=Path, metavar="RUN_DIR")
     c.add_argument("reference", type=Path, metavar="REFERENCE.csv", help="columns mass_discharged,normalized_fines")
@@ -59,7 +88,37 @@ def _parser() -> _Parser:
         "--force", action="store_true", help="replace a different comparison_<REFERENCE>.json already in RUN_DIR"
     )
     _calibrate_parser(sub)
+    from .convergence import add_parser as add_convergence_parser
+
+    add_convergence_parser(sub)
     return p
+
+
+_OUT_HELP = "a new folder for the results (never the current folder); written only when the command has finished"
+
+
+def _version() -> str:
+    """The installed package's version (``unknown`` in a source tree that is not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("fipyseg")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _resolution_option(parser: argparse.ArgumentParser, what: str, default: str = "default") -> None:
+    """``--resolution``: None when not given, so that a scene's recorded resolution can be kept."""
+    parser.add_argument(
+        "--resolution",
+        default=None,
+        choices=("coarse", "default", "fine"),
+        help=f"{what} (default {default!r}, or the scene.resolution a scene file records)",
+    )
+
+
+def _set_option(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE", help=what)
 
 
 def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
@@ -80,16 +139,15 @@ def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
         help="a discharge scene (preset or FILE.toml) and its reference curve; repeat for more cases",
     )
     k.add_argument("--cases", dest="case_file", type=Path, metavar="FILE.toml", help="[[case]] tables (see the docs)")
-    k.add_argument("--out", required=True, type=Path, metavar="DIR")
-    k.add_argument("--resolution", default="coarse", choices=("coarse", "default", "fine"))
     k.add_argument(
-        "--set",
-        dest="assignments",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scene value of every case, e.g. discharge.stop_fraction=0.5",
+        "--out",
+        required=True,
+        type=Path,
+        metavar="DIR",
+        help="a new folder for the calibration (never the current folder)",
     )
+    _resolution_option(k, "the resolution of every run", default="coarse")
+    _set_option(k, "override a scene value of every case, e.g. discharge.stop_fraction=0.5")
     k.add_argument(
         "--bounds",
         nargs=2,
@@ -114,9 +172,20 @@ def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
     k.add_argument("--no-progress", action="store_true", help="no progress bars or lines")
 
 
-def _scenes() -> int:
+def _scenes(args: argparse.Namespace) -> int:
     from .geometry import list_geometry_presets
-    from .scene import MESH_ONLY_PRESETS, SCENE_PRESETS
+    from .scene import MESH_ONLY_PRESETS, SCENE_PRESETS, dump_toml, load_scene
+
+    if args.scene is not None:
+        scene = load_scene(args.scene, args.assignments, args.resolution)
+        header = (
+            f"the scene {args.scene} with every default resolved (resolution {scene.resolution});\n"
+            "run it with: fipyseg run FILE.toml --out DIR"
+        )
+        print(dump_toml(scene.data, header=header), end="")
+        return 0
+    if args.assignments or args.resolution is not None:
+        raise SceneError("scenes", "--set and --resolution need a SCENE whose values to show")
 
     print("runnable scenes (fipyseg run NAME --out DIR):")
     for name, data in SCENE_PRESETS.items():
@@ -129,33 +198,62 @@ def _scenes() -> int:
 
 
 def _mesh(args: argparse.Namespace) -> int:
-    from .geometry import list_geometry_presets, make_mesh, plot_mesh
-    from .geometry.presets import preset_info
-    from .runner import check_output_dir
+    from .geometry import make_mesh, plot_mesh
+    from .outdir import check_target, staged_output
 
-    presets = list_geometry_presets()
-    if args.preset not in presets:
-        raise SceneError("preset", f"unknown geometry {args.preset!r} (allowed: {', '.join(presets)})")
-    check_output_dir(args.out, args.overwrite)
-    try:
-        info = preset_info(args.preset, args.resolution, True if args.axisymmetric else None)
-    except ValueError as exc:
-        raise SceneError("--axisymmetric", str(exc)) from None
-    args.out.mkdir(parents=True, exist_ok=True)
-    silo = make_mesh(info.geometry, args.out, filename=f"{args.preset}.msh")
-    png = plot_mesh(silo, args.out / f"{args.preset}.png", title=f"{args.preset} ({args.resolution})")
+    name, geometry, resolution = _mesh_geometry(args)
+    out = check_target(args.out, args.overwrite)
+    with staged_output(out, args.overwrite, "mesh") as stage:
+        silo = make_mesh(geometry, stage, filename=f"{name}.msh")
+        plot_mesh(silo, stage / f"{name}.png", title=f"{name} ({resolution})")
     print(silo.report())
-    print(f"mesh: {args.out / (args.preset + '.msh')}\npicture: {png}")
+    print(f"mesh: {out / (name + '.msh')}\npicture: {out / (name + '.png')}")
     return 0
+
+
+def _mesh_geometry(args: argparse.Namespace) -> tuple[str, Any, str]:
+    """What ``fipyseg mesh`` meshes: the file name stem, the geometry and its resolution.
+
+    ``NAME`` is a geometry preset, a preset scene (its geometry) or a scene
+    file; ``--set`` overrides values of the geometry (or of the scene).
+    """
+    from .geometry import list_geometry_presets
+    from .geometry.presets import preset_info
+    from .scene import SCENE_PRESETS, apply_assignments, load_scene, validate_geometry
+
+    name = args.preset
+    presets = list_geometry_presets()
+    if name in presets and not args.assignments:
+        resolution = args.resolution or "default"
+        try:
+            info = preset_info(name, resolution, True if args.axisymmetric else None)
+        except ValueError as exc:
+            raise SceneError("--axisymmetric", str(exc)) from None
+        return name, info.geometry, resolution
+    if name not in presets and name not in SCENE_PRESETS and not (name.endswith(".toml") or Path(name).exists()):
+        raise SceneError(
+            "NAME", f"unknown geometry or scene {name!r} (geometries: {', '.join(presets)}; scenes: 'fipyseg scenes')"
+        )
+    axisymmetric = ["geometry.axisymmetric=true"] if args.axisymmetric else []
+    if name in presets and name not in SCENE_PRESETS:  # a silo geometry: its [geometry] table alone
+        data = apply_assignments({"geometry": {"preset": name}}, [*args.assignments, *axisymmetric])
+        other = sorted(set(data) - {"geometry", "scene"})
+        if other:
+            raise SceneError("--set", f"the geometry preset {name!r} takes geometry.* values only, got {other[0]}")
+        geometry, resolution = validate_geometry(data, args.resolution)
+        return name, geometry, resolution
+    scene = load_scene(name, [*args.assignments, *axisymmetric], args.resolution)
+    stem = name if name in SCENE_PRESETS else (Path(name).stem or "mesh")
+    return stem, scene.geometry, scene.resolution
 
 
 def _run(args: argparse.Namespace) -> int:
     from .runner import check_output_dir, resume_scene, run_scene
     from .scene import load_scene
 
-    progress = not args.no_progress and sys.stderr.isatty()
+    progress = not args.no_progress  # a bar on a terminal, otherwise a line every few seconds
     if args.resume is not None:
-        if args.scene or args.out or args.assignments:
+        if args.scene or args.out or args.assignments or args.resolution is not None:
             raise SceneError("--resume", "takes only the run folder (the scene is the one the run started with)")
         out = args.resume
         summary = resume_scene(out, progress=progress)
@@ -164,6 +262,8 @@ def _run(args: argparse.Namespace) -> int:
             raise SceneError("run", "needs a scene (preset or FILE.toml) and --out DIR, or --resume DIR")
         out = args.out
         scene = load_scene(args.scene, args.assignments, args.resolution)
+        for warning in scene.warnings:  # also in summary.json
+            _say("warning", warning)
         check_output_dir(out, args.overwrite)
         summary = run_scene(scene, out, overwrite=args.overwrite, progress=progress)
     line = f"{summary['scene']}: {summary['steps']} steps on {summary['cells']} cells in {summary['runtime_s']:.1f} s"
@@ -181,7 +281,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def discharge_line(summary: dict[str, Any]) -> str:
-    """Two lines on a discharge's outcome: the outlet curve, then the flow regime and why the run stopped."""
+    """Lines on a discharge's outcome: the outlet curve, then the flow regime and why the run stopped.
+
+    A third line counts the flow updates left unconverged (``time.flow_sweeps``), if any.
+    """
     o = summary["outlet"]
     outlet = f"outlet: {o['samples']} sample{'' if o['samples'] == 1 else 's'}"
     if o["samples"]:
@@ -195,13 +298,23 @@ def discharge_line(summary: dict[str, Any]) -> str:
         if summary["stagnant_fraction_25_bin"] is not None:
             regime[-1] += f" ({summary['stagnant_fraction_25_bin']:.2f} against the bin's descent speed)"
     regime.append(f"stopped: {summary['stop_reason']}")
-    return f"{outlet}\n{'; '.join(regime)}"
+    lines = [outlet, "; ".join(regime)]
+    unconverged = summary.get("unconverged_flow_updates") or 0
+    if unconverged:
+        flow = f"flow updates: {unconverged} of {summary.get('flow_updates', unconverged)} left unconverged"
+        ratio, worst = summary.get("worst_flow_residual_ratio") or 0.0, summary.get("worst_flow_residual_submodel")
+        if ratio > 0:
+            times = f"{ratio:.2g}" if ratio < 10 else f"{ratio:.0f}"
+            flow += f" (worst residual {times}x its tolerance{f', {worst}' if worst else ''})"
+        else:  # only the first update, which starts the flow from rest
+            flow += " (the first, which starts the flow from rest)"
+        lines.append(flow)
+    return "\n".join(lines)
 
 
 def _compare(args: argparse.Namespace) -> int:
-    import json
-
-    from .discharge import nrmse, read_curve, read_outlet, sample_midpoints
+    from .discharge import compare_curves, read_curve, read_outlet
+    from .output import json_text
 
     outlet = args.run_dir / "outlet.csv"
     if not outlet.is_file():
@@ -212,34 +325,46 @@ def _compare(args: argparse.Namespace) -> int:
         ref_x, ref_y = read_curve(args.reference)
     except ValueError as exc:
         raise SceneError("REFERENCE.csv", str(exc)) from None
-    rows = read_outlet(outlet)
+    try:
+        rows = read_outlet(outlet)
+    except ValueError as exc:
+        raise SceneError("RUN_DIR", str(exc)) from None
     if not rows:
         raise SceneError("RUN_DIR", f"{str(outlet)!r} holds no samples")
-    sim_x, sim_y = sample_midpoints(rows)
-    value = nrmse(sim_x, sim_y, ref_x, ref_y)
+    scores = compare_curves(rows, ref_x, ref_y)
     result = {
         "run": str(args.run_dir.resolve()),
         "reference": str(args.reference.resolve()),
-        "nrmse_percent": value,
+        **scores,
         "reference_points": int(ref_x.size),
         "simulated_samples": len(rows),
-        "abscissa": "simulated sample midpoints, interpolated at the reference abscissae",
+        "abscissa": "simulated sample midpoints, interpolated at the reference abscissae; nrmse_percent over all "
+        "reference points (beyond the last sample its value is held), nrmse_covered_percent over the covered ones",
     }
     out = args.run_dir / f"comparison_{args.reference.stem}.json"
-    text = json.dumps(result, indent=2) + "\n"
-    if out.exists() and not args.force and out.read_text() != text:
+    text = json_text(result)
+    if out.exists() and not args.force and out.read_text(errors="replace") != text:
         raise SceneError("RUN_DIR", f"{str(out)!r} holds another comparison; give --force to replace it")
     out.write_text(text)
-    print(f"NRMSE = {value:.1f} % over {ref_x.size} reference points ({out})")
+    if scores["warning"]:
+        _say("warning", scores["warning"])
+    print(f"NRMSE = {scores['nrmse_percent']:.1f} % over {ref_x.size} reference points ({out})")
     return 0
 
 
 def _calibrate(args: argparse.Namespace) -> int:
     from .calibrate import calibrate, parse_case, read_case_file, summary_lines
+    from .scene import recorded_resolution
 
-    cases = [parse_case(text, args.assignments, args.resolution) for text in args.cases]
+    resolution = args.resolution or "coarse"
+    cases = [parse_case(text, args.assignments, resolution) for text in args.cases]
     if args.case_file is not None:
-        cases += read_case_file(args.case_file, args.assignments, args.resolution)
+        cases += read_case_file(args.case_file, args.assignments, resolution)
+    if args.resolution is None:  # coarse, unless a case's scene file records its own
+        cases = [
+            dataclasses.replace(c, resolution=recorded_resolution(c.scene, list(c.assignments)) or resolution)
+            for c in cases
+        ]
     if args.no_progress:
         progress = "none"
     else:
@@ -273,23 +398,37 @@ def main(argv: list[str] | None = None) -> int:
         parser.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         if args.command == "scenes":
-            return _scenes()
+            return _scenes(args)
         if args.command == "mesh":
             return _mesh(args)
         if args.command == "compare-data":
             return _compare(args)
         if args.command == "calibrate":
             return _calibrate(args)
+        if args.command == "convergence":
+            from .convergence import main as convergence_main
+
+            return convergence_main(args)
         return _run(args)
     except SceneError as exc:
-        sys.stderr.write(f"fipyseg: error: {exc}\n")
+        _say("error", exc)
         return EXIT_USAGE
+    except RunInterruptedError as exc:  # stopped with a checkpoint: the message says how to continue
+        sys.stderr.write(f"fipyseg: {one_line(exc)}\n")
+        return exc.exit_code
     except FipysegError as exc:
-        sys.stderr.write(f"fipyseg: failed: {exc}\n")
+        _say("failed", exc)
+        return 1
+    except OSError as exc:  # a disk that fills, a folder removed under a run: one line, not a traceback
+        where = f": {exc.filename}" if exc.filename else ""
+        _say("failed", f"{exc.strerror or exc}{where}")
         return 1
     except KeyboardInterrupt:
-        sys.stderr.write("fipyseg: interrupted before the first checkpoint; nothing was written\n")
-        return 130
+        if args.command == "run":
+            sys.stderr.write("fipyseg: interrupted before the first checkpoint; nothing resumable was kept\n")
+        else:
+            sys.stderr.write("fipyseg: interrupted\n")
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

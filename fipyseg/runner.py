@@ -7,9 +7,9 @@ half-written result under the requested name.
 
 from __future__ import annotations
 
+import hashlib
 import math
-import os
-import shutil
+import shlex
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,9 +19,10 @@ import numpy as np
 
 from .core.observers import CheckpointObserver, ConservationObserver, Observer, ProgressObserver
 from .core.submodel import Submodel
-from .core.sweep import DEFAULT_TARGET_SWEEPS, SweepManager, TimeControl
-from .errors import FipysegError, SceneError, TimeStepError
+from .core.sweep import DEFAULT_TARGET_SWEEPS, SweepManager, TimeControl, read_checkpoint
+from .errors import RunInterruptedError, SceneError, TimeStepError
 from .geometry import ColumnGeometry, HopperSectorGeometry, make_mesh
+from .outdir import check_target, new_stage, publish, remove_stage, resolve_target, staging_dir
 from .output import (
     ColumnProfileObserver,
     FieldWriter,
@@ -44,22 +45,9 @@ CHECKPOINT = "checkpoint.npz"
 DISCHARGE_END_FACTOR = 5.0
 
 
-def staging_dir(out: Path) -> Path:
-    """The sibling folder where a run into ``out`` works until it has finished."""
-    out = Path(out)
-    return out.parent / f".{out.name}.partial"
-
-
-class RunInterruptedError(FipysegError):
-    """A run stopped after writing a checkpoint; ``fipyseg run --resume`` continues it."""
-
-
-def check_output_dir(out: Path, overwrite: bool) -> None:
-    """Refuse an existing non-empty ``out`` unless ``overwrite``."""
-    if out.exists() and not out.is_dir():
-        raise SceneError("--out", f"{str(out)!r} exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise SceneError("--out", f"{str(out)!r} exists and is not empty (use --overwrite to replace it)")
+def check_output_dir(out: Path, overwrite: bool) -> Path:
+    """Check that a run may write to ``out`` (:func:`fipyseg.outdir.check_target`); return its resolved path."""
+    return check_target(out, overwrite)
 
 
 def build_segregation(scene: Scene) -> FinesTransport | None:
@@ -163,7 +151,7 @@ def build_run(
     species = next((s for s in submodels if isinstance(s, FinesTransport)), None)
     t_end = resolve_t_end(scene, species)  # before meshing: a bad scene fails fast
     workdir.mkdir(parents=True, exist_ok=True)
-    silo = make_mesh(scene.geometry, workdir)
+    silo = make_mesh(scene.geometry, workdir, max_cells=scene.data.get("limits", {}).get("max_cells"))
     tc = scene.data["time"]
     n_out = scene.data["output"]["times"]
     output_times = [t_end * (i + 1) / n_out for i in range(n_out)]
@@ -225,6 +213,7 @@ def summarize(run: Run, runtime_s: float) -> dict[str, Any]:
     st = m.stats
     summary: dict[str, Any] = {
         "scene": run.scene.name,
+        "resolution": run.scene.resolution,
         "runtime_s": runtime_s,
         "cells": report.cells,
         "steps": st.steps,
@@ -239,7 +228,9 @@ def summarize(run: Run, runtime_s: float) -> dict[str, Any]:
         "t_end_s": run.t_end,
         "mesh": report.as_dict(),
         "submodels": [sm.name for sm in m.submodels],
+        "warnings": list(run.scene.warnings),
     }
+    summary.update(field_checks(run))
     if run.species is not None:
         diag = run.species.diagnostics()
         summary.update(diag)
@@ -258,6 +249,36 @@ def summarize(run: Run, runtime_s: float) -> dict[str, Any]:
     return summary
 
 
+def field_checks(run: Run) -> dict[str, Any]:
+    """What the stress suite checks of the final fields (summary.json entries).
+
+    - ``nonfinite_fields``: the names of the fields holding a NaN or an
+      infinite value (empty: every field is finite);
+    - ``speed_max_m_s``: the largest speed |u| (m/s) in the granular region
+      (phi >= 1/2, everywhere without phi), None without a velocity field;
+    - ``omega_min_all`` / ``omega_max_all``: omega over every cell, air included
+      (``omega_min``/``omega_max`` are over the granular region);
+    - ``omega_outside_unit_cells``: cells whose omega lies outside [0, 1] at all
+      (by any amount). omega itself is never clipped; this counts the cells
+      where a reader that clips it (the two-way rheology's mean diameter)
+      would change the value.
+    """
+    fields = run.manager.fields
+    bad = [n for n in fields.names() if not np.all(np.isfinite(np.asarray(fields[n].value, dtype=float)))]
+    out: dict[str, Any] = {"nonfinite_fields": bad, "speed_max_m_s": None}
+    granular = np.asarray(fields["phi"].value, dtype=float) >= 0.5 if "phi" in fields else None
+    if "velocity" in fields:
+        speed = np.sqrt((np.asarray(fields["velocity"].value, dtype=float) ** 2).sum(axis=0))
+        if granular is not None:
+            speed = speed[granular] if granular.any() else speed[:0]
+        out["speed_max_m_s"] = float(speed.max()) if speed.size else 0.0
+    if "omega" in fields:
+        w = np.asarray(fields["omega"].value, dtype=float)
+        out["omega_min_all"], out["omega_max_all"] = float(np.min(w)), float(np.max(w))
+        out["omega_outside_unit_cells"] = int(np.count_nonzero((w < 0.0) | (w > 1.0)))
+    return out
+
+
 def _column_exact(scene: Scene, run: Run) -> Any:
     """The exact Gray-Thornton profile for a column without diffusion, else None."""
     if run.species is None or scene.data["segregation"]["diffusion"] != "none":
@@ -269,16 +290,24 @@ def _column_exact(scene: Scene, run: Run) -> Any:
     return lambda z, t: gray_thornton_profile(z, t, scene.geometry.height, q, scene.mixture.omega0)
 
 
-def run_scene(scene: Scene, out: Path, *, overwrite: bool = False, progress: bool = False) -> dict[str, Any]:
+def run_scene(
+    scene: Scene,
+    out: Path,
+    *,
+    overwrite: bool = False,
+    progress: bool = False,
+    observers: list[Observer] | None = None,
+) -> dict[str, Any]:
     """Run ``scene`` and write its results to ``out``; return the summary.
+
+    ``observers`` are added to the run's own (e.g. a study's progress report).
 
     Work happens in :func:`staging_dir`; on success it replaces ``out`` (an
     existing ``out`` only with ``overwrite``). If the run stops after a
     checkpoint was written, the staging folder is kept for
     :func:`resume_scene` and :class:`RunInterruptedError` is raised.
     """
-    out = Path(out)
-    check_output_dir(out, overwrite)
+    out = check_output_dir(out, overwrite)
     stage = staging_dir(out)
     if (stage / CHECKPOINT).exists() and not overwrite:
         raise SceneError(
@@ -286,57 +315,102 @@ def run_scene(scene: Scene, out: Path, *, overwrite: bool = False, progress: boo
             f"an interrupted run of {str(out)!r} can be continued with --resume "
             f"{str(out)!r} (or start again with --overwrite)",
         )
-    if stage.exists():
-        shutil.rmtree(stage)
-    stage.mkdir(parents=True)
-    return _execute(scene, out, stage, progress, resume=False)
+    stage = new_stage(out, "run")
+    return _execute(scene, out, stage, progress, resume=False, overwrite=overwrite, observers=observers)
 
 
-def resume_scene(out: Path, *, progress: bool = False) -> dict[str, Any]:
+def resume_scene(out: Path, *, progress: bool = False, observers: list[Observer] | None = None) -> dict[str, Any]:
     """Continue an interrupted run into ``out`` from its last checkpoint; return the summary.
 
-    The result is the same as that of the uninterrupted run.
+    The result is the same as that of the uninterrupted run. A staged
+    ``scene.toml`` that is not the one the checkpoint was written for
+    (:func:`scene_fingerprint`), a checkpoint of another mesh and a damaged
+    checkpoint are refused with :class:`SceneError` (``--resume``); the
+    checkpoint is kept. Ctrl-C raises :class:`RunInterruptedError` (exit code
+    130) as long as a checkpoint is kept.
     """
-    out = Path(out)
+    out = resolve_target(out, "--resume")
     stage = staging_dir(out)
     if not (stage / CHECKPOINT).exists() or not (stage / "scene.toml").exists():
         raise SceneError(
             "--resume", f"no interrupted run of {str(out)!r} to continue (no checkpoint in {str(stage)!r})"
         )
-    check_output_dir(out, overwrite=False)
-    scene = load_scene(str(stage / "scene.toml"))
-    return _execute(scene, out, stage, progress, resume=True)
-
-
-def _execute(scene: Scene, out: Path, stage: Path, progress: bool, resume: bool) -> dict[str, Any]:
+    check_target(out, False, "--resume")
     try:
-        summary = _run_in(scene, stage, progress, resume)
+        meta, _ = read_checkpoint(stage / CHECKPOINT, arrays=False)
+        identity = meta["identity"] if isinstance(meta["identity"], dict) else {}
+        if identity.get("scene") != scene_fingerprint(stage / "scene.toml"):
+            raise SceneError(
+                "--resume",
+                f"{str(stage / 'scene.toml')!r} is not the scene the checkpoint was written for (changed since?): "
+                "a run continues only with the scene it started with; the checkpoint is kept "
+                "(undo the change, or start again with --overwrite)",
+            )
+        scene = load_scene(str(stage / "scene.toml"))
+    except KeyboardInterrupt as exc:
+        raise _stopped(out, stage, exc) from exc
+    return _execute(scene, out, stage, progress, resume=True, overwrite=False, observers=observers)
+
+
+def scene_fingerprint(path: Path) -> str:
+    """SHA-256 (hex) of a staged ``scene.toml``, as written: the scene a checkpoint belongs to."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _stopped(out: Path, stage: Path, exc: BaseException) -> RunInterruptedError:
+    """The one-line report of a run stopped with a checkpoint kept: exit 130 for Ctrl-C, 1 for a failed step."""
+    try:
+        meta, _ = read_checkpoint(stage / CHECKPOINT, arrays=False)
+        at = f" (t = {float(meta['t']):.6g} s, step {int(meta['step'])})"
+    except (SceneError, TypeError, ValueError):
+        at = ""
+    where = (
+        f"the resumable state{at} is kept in {str(stage)!r}; "
+        f"continue with: fipyseg run --resume {shlex.quote(str(out))}"
+    )
+    if isinstance(exc, KeyboardInterrupt):
+        return RunInterruptedError(f"interrupted; {where}", exit_code=130)
+    return RunInterruptedError(f"failed: {exc}; {where}", exit_code=1)
+
+
+def _execute(
+    scene: Scene,
+    out: Path,
+    stage: Path,
+    progress: bool,
+    resume: bool,
+    overwrite: bool,
+    observers: list[Observer] | None = None,
+) -> dict[str, Any]:
+    try:
+        summary = _run_in(scene, stage, progress, resume, observers)
     except BaseException as exc:
         if not (stage / CHECKPOINT).exists():
-            shutil.rmtree(stage, ignore_errors=True)
+            remove_stage(stage)
             raise
         if isinstance(exc, (KeyboardInterrupt, TimeStepError)):
-            raise RunInterruptedError(
-                f"stopped at the last checkpoint ({exc or 'interrupted'}); continue with: fipyseg run --resume {out}"
-            ) from exc
-        raise
+            raise _stopped(out, stage, exc) from exc
+        raise  # e.g. a refused checkpoint: kept, with the staging folder
     (stage / CHECKPOINT).unlink(missing_ok=True)
-    if out.exists():
-        shutil.rmtree(out)
-    os.replace(stage, out)
+    publish(stage, out, overwrite)
     return summary
 
 
-def _run_in(scene: Scene, stage: Path, progress: bool, resume: bool) -> dict[str, Any]:
+def _run_in(
+    scene: Scene, stage: Path, progress: bool, resume: bool, observers: list[Observer] | None = None
+) -> dict[str, Any]:
     start = time.perf_counter()
-    run = build_run(scene, stage, progress=progress)
+    run = build_run(scene, stage, progress=progress, extra_observers=observers)
     if resume:
+        run.manager.identity["scene"] = scene_fingerprint(stage / "scene.toml")
         run.manager.restore(stage / CHECKPOINT)
     else:
         scene.data["time"]["t_end"] = run.t_end
         (stage / "scene.toml").write_text(
-            f"# fully resolved scene, re-runnable with: fipyseg run scene.toml --out DIR\n{dump_toml(scene.data)}"
+            dump_toml(scene.data, header="fully resolved scene, re-runnable with: fipyseg run scene.toml --out DIR"),
+            encoding="utf-8",
         )
+        run.manager.identity["scene"] = scene_fingerprint(stage / "scene.toml")  # as staged, whatever wrote it
     build_s = time.perf_counter() - start
     run.manager.run(run.t_end, run.output_times)
     runtime = build_s + run.manager.stats.wall_time_s

@@ -20,6 +20,7 @@ import pytest
 from fipyseg.calibrate import fit_correlation, outlet_curve, parse_case
 from fipyseg.cli import main
 from fipyseg.errors import SceneError
+from fipyseg.outdir import write_marker
 from fipyseg.runner import run_scene
 from fipyseg.scene import load_scene
 
@@ -227,11 +228,12 @@ def test_existing_folder_is_kept_without_force(tmp_path, capsys, reference):
     (out / "precious.txt").write_text("earlier work")
     argv = ["calibrate", "--case", f"{CASE}={reference}", "--out", str(out)]
     assert "--force" in _one_line_error(capsys, argv)
-    # --force replaces only a calibration folder
-    assert "not a calibration folder" in _one_line_error(capsys, [*argv, "--force"])
-    assert (out / "precious.txt").read_text() == "earlier work"
-    # with --force, bad input still deletes nothing
+    # --force replaces only a folder fipyseg wrote (a settings.json alone does not make one)
     (out / "settings.json").write_text("{}")
+    assert "not written by fipyseg" in _one_line_error(capsys, [*argv, "--force"])
+    assert (out / "precious.txt").read_text() == "earlier work"
+    # with --force, bad input still deletes nothing, even in a folder that carries the marker
+    write_marker(out, "calibration")
     assert "--bounds" in _one_line_error(capsys, [*argv, "--force", "--bounds", "3", "1"])
     assert (out / "precious.txt").exists()
 

@@ -68,13 +68,13 @@ def test_run_writes_the_contracted_results(tmp_path, capsys):
 
 def test_existing_output_is_not_overwritten_without_flag(tmp_path, capsys):
     out = tmp_path / "keep"
-    out.mkdir()
-    (out / "precious.txt").write_text("earlier run")
+    assert main(["run", "sheared-column", "--out", str(out), *FAST, "--set", "time.t_end=0.05"]) == 0
+    earlier = (out / "summary.json").read_text()
     msg = _one_line_error(capsys, ["run", "sheared-column", "--out", str(out), *FAST])
     assert "--overwrite" in msg
-    assert (out / "precious.txt").read_text() == "earlier run"
-    assert main(["run", "sheared-column", "--out", str(out), *FAST, "--set", "time.t_end=0.05", "--overwrite"]) == 0
-    assert not (out / "precious.txt").exists() and (out / "summary.json").exists()
+    assert (out / "summary.json").read_text() == earlier
+    assert main(["run", "sheared-column", "--out", str(out), *FAST, "--set", "time.t_end=0.02", "--overwrite"]) == 0
+    assert json.loads((out / "summary.json").read_text())["t_end_s"] == 0.02
 
 
 @pytest.mark.parametrize(
@@ -177,12 +177,12 @@ def test_compare_data_prints_and_writes_the_nrmse(tmp_path, capsys):
     assert result["reference_points"] == 4 and result["simulated_samples"] == 4
     assert main(["compare-data", str(run), str(ref)]) == 0  # the same comparison again: nothing to replace
     # another reference under the same name: refused, the earlier comparison kept, unless --force
-    ref.write_text("mass_discharged,normalized_fines\n0.125,1.2\n0.875,1.0\n")
+    ref.write_text("mass_discharged,normalized_fines\n0.125,1.2\n0.5,1.1\n0.875,1.0\n")
     msg = _one_line_error(capsys, ["compare-data", str(run), str(ref)])
     assert "comparison_ref.json" in msg and "--force" in msg
     assert json.loads((run / "comparison_ref.json").read_text()) == result
     assert main(["compare-data", str(run), str(ref), "--force"]) == 0
-    assert json.loads((run / "comparison_ref.json").read_text())["reference_points"] == 2
+    assert json.loads((run / "comparison_ref.json").read_text())["reference_points"] == 3
 
 
 def test_compare_data_bad_input(tmp_path, capsys):
