@@ -28,7 +28,6 @@ writes ``calibration.csv``, ``evaluations.csv``, ``settings.json``,
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import math
 import multiprocessing
@@ -39,7 +38,7 @@ import shutil
 import sys
 import time
 import tomllib
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -47,6 +46,7 @@ from typing import TYPE_CHECKING, Any
 
 from .errors import FipysegError, SceneError
 from .outdir import check_target, write_marker
+from .study import single_threaded_children
 
 if TYPE_CHECKING:  # numpy and the run machinery load when a calibration starts, not with the command line
     import numpy as np
@@ -582,22 +582,6 @@ def _worker(case: CalibrationCase, runs_dir: Path, kwargs: dict[str, Any]) -> Ca
     return calibrate_case(case, runs_dir, on_evaluation=_QUEUE.put, **kwargs)
 
 
-@contextlib.contextmanager
-def _single_threaded_children() -> Iterator[None]:
-    """OMP_NUM_THREADS=1 (and its BLAS cousins) in the environment that worker processes start with."""
-    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-    saved = {n: os.environ.get(n) for n in names}
-    os.environ.update({n: "1" for n in names})
-    try:
-        yield
-    finally:
-        for n, v in saved.items():
-            if v is None:
-                os.environ.pop(n, None)
-            else:
-                os.environ[n] = v
-
-
 class _Display:
     """Progress: a rich bar per case on a terminal, else one line per run (or nothing)."""
 
@@ -828,7 +812,7 @@ def _run_parallel(
             pass
 
     with (
-        _single_threaded_children(),
+        single_threaded_children(),
         ProcessPoolExecutor(n_jobs, mp_context=ctx, initializer=_init_worker, initargs=(events,)) as pool,
     ):
         pending: dict[Future, str] = {pool.submit(_worker, c, out / "runs" / c.name, kwargs): c.name for c in cases}

@@ -449,7 +449,7 @@ def _init_worker() -> None:
 
 
 @contextlib.contextmanager
-def _single_threaded_children() -> Iterator[None]:
+def single_threaded_children() -> Iterator[None]:
     """OMP_NUM_THREADS=1 (and its BLAS cousins) in the environment that worker processes start with."""
     saved = {n: os.environ.get(n) for n in _THREAD_VARIABLES}
     os.environ.update({n: "1" for n in _THREAD_VARIABLES})
@@ -569,7 +569,7 @@ def _run_pool(
         if events is None:
             events = stack.enter_context(ctx.Manager()).Queue()
         if executor is None:
-            stack.enter_context(_single_threaded_children())
+            stack.enter_context(single_threaded_children())
             executor = stack.enter_context(
                 ProcessPoolExecutor(min(jobs, len(todo)), mp_context=ctx, initializer=_init_worker)
             )

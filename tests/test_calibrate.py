@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 
 import pytest
+from cli_errors import one_line_error as _one_line_error
 
 from fipyseg.calibrate import fit_correlation, outlet_curve, parse_case
 from fipyseg.cli import main
@@ -154,16 +155,6 @@ def test_fit_correlation_needs_two_distinct_omega0():
 
 
 # -- bad input: one line, exit code 2, nothing written ------------------------------------
-def _one_line_error(capsys, argv: list[str]) -> str:
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("fipyseg: error:"), err
-    assert "Traceback" not in err
-    return lines[0]
-
-
 @pytest.fixture
 def reference(tmp_path) -> Path:
     path = tmp_path / "ref.csv"

@@ -9,20 +9,11 @@ import sys
 
 import numpy as np
 import pytest
+from cli_errors import one_line_error as _one_line_error
 
 from fipyseg.cli import main
 
 FAST = ["--set", "geometry.cells_high=40", "--resolution", "coarse", "--no-progress"]
-
-
-def _one_line_error(capsys, argv) -> str:
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("fipyseg: error:"), err
-    assert "Traceback" not in err
-    return lines[0]
 
 
 def test_scenes_lists_presets_with_descriptions(capsys):

@@ -11,6 +11,7 @@ import tomllib
 from importlib.metadata import version
 
 import pytest
+from cli_errors import one_line_error as _one_line_error
 
 from fipyseg import cli
 from fipyseg.cli import discharge_line, main
@@ -19,15 +20,6 @@ from fipyseg.scene import dump_toml, load_scene, validate_scene
 
 DISCHARGE = "short-funnel-r4.3-w0.20"
 COLUMN = ["sheared-column", "--resolution", "coarse", "--set", "geometry.cells_high=40"]
-
-
-def _one_line_error(capsys, argv) -> str:
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("fipyseg: error:"), err
-    return lines[0]
 
 
 def test_version_prints_the_package_version(capsys):

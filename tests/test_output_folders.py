@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 
 import pytest
+from cli_errors import one_line_error as _refused
 
 from fipyseg import outdir
 from fipyseg.cli import main
@@ -20,18 +21,6 @@ from fipyseg.outdir import MARKER, is_fipyseg_folder, publish, staging_dir
 
 FAST = ["--set", "geometry.cells_high=40", "--set", "time.t_end=0.05", "--resolution", "coarse", "--no-progress"]
 MESH = ["--resolution", "coarse"]
-
-
-def _refused(capsys, argv: list[str], *words: str) -> str:
-    """Run the CLI, expect exit 2 and one line naming ``words``."""
-    code = main(argv)
-    err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert code == 2, err
-    assert len(lines) == 1 and lines[0].startswith("fipyseg: error:") and "Traceback" not in err, err
-    for w in words:
-        assert w in lines[0], lines[0]
-    return lines[0]
 
 
 def _snapshot(folder: Path) -> dict[str, bytes]:

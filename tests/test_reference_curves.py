@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_errors import one_line_error as _error
 
 from fipyseg import calibrate as calibration
 from fipyseg.cli import main
@@ -54,17 +55,6 @@ def run(tmp_path) -> Path:
     """A whole discharge in 10 equal samples."""
     ends = np.linspace(0.1, 1.0, 10)
     return _outlet_run(tmp_path / "run", ends, 1.0 + 0.3 * np.cos(3.0 * ends))
-
-
-def _error(capsys, argv) -> str:
-    """Run the command line; it must end with exit code 2 and one line on standard error."""
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("fipyseg: error:"), err
-    assert "Traceback" not in err
-    return lines[0]
 
 
 # -- compare-data: refused references -----------------------------------------------------

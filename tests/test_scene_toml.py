@@ -7,6 +7,7 @@ import math
 import tomllib
 
 import pytest
+from cli_errors import one_line_error as _one_line_error
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -18,15 +19,6 @@ CHEAP = ["--resolution", "coarse", "--set", "geometry.cells_high=40", "--no-prog
 #: a name with a newline, quotes, a backslash and non-ASCII letters (a TOML basic string for --set)
 ODD_NAME = 'col\n"umn" \\ ω₀ é'
 ODD_NAME_TOML = '"col\\n\\"umn\\" \\\\ ω₀ é"'
-
-
-def _one_line_error(capsys, argv) -> str:
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("fipyseg: error:"), err
-    return lines[0]
 
 
 def test_a_run_s_scene_toml_reruns_to_the_same_mesh_and_results_whatever_the_name(tmp_path, capsys):
