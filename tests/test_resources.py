@@ -83,11 +83,15 @@ def test_cell_estimate_follows_the_refinement():
     assert estimate_cells(unrefined.with_cell_size(funnel.cell_size / 4)) == pytest.approx(16 * base, rel=0.1)
 
 
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="reads the peak memory from /proc (Linux)")
 def test_memory_estimate_bounds_a_real_run(tmp_path):
     """The peak resident memory of a short coarse discharge lies under the estimate, and not far under."""
+    # VmHWM, the peak of this process's own memory map: getrusage's ru_maxrss would also carry the peak of
+    # the forked test process across exec (Linux keeps the larger of the two), hundreds of MB late in a suite
     code = (
-        "import resource, sys; from fipyseg.cli import main; code = main(sys.argv[1:]); "
-        "print('maxrss_kib', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); raise SystemExit(code)"
+        "import sys; from fipyseg.cli import main; code = main(sys.argv[1:]); "
+        "hwm = next(ln for ln in open('/proc/self/status') if ln.startswith('VmHWM:')).split()[1]; "
+        "print('maxrss_kib', hwm); raise SystemExit(code)"
     )
     out = tmp_path / "run"
     argv = [DISCHARGE, "--out", str(out), "--resolution", "coarse", "--no-progress"]
