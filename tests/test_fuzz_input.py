@@ -126,12 +126,10 @@ def test_random_scene_values(scene, data, capped_march, capsys):
         else:
             value = data.draw(values)
         sets += ["--set", f"{key}={value}"]
-    root = Path(tempfile.mkdtemp())
-    try:
+    with tempfile.TemporaryDirectory() as scratch:
+        root = Path(scratch)
         target = root / "out"
         _call(["run", scene, "--out", str(target), *CHEAP, *sets], root, target, capsys)
-    finally:
-        shutil.rmtree(root)
 
 
 SCENE_TEXT = """[scene]
@@ -158,14 +156,12 @@ t_end = 0.05
     )
 )
 def test_random_scene_files(content, capped_march, capsys):
-    root = Path(tempfile.mkdtemp())
-    try:
+    with tempfile.TemporaryDirectory() as scratch:
+        root = Path(scratch)
         scene = root / "scene.toml"
         scene.write_bytes(content)
         target = root / "out"
         _call(["run", str(scene), "--out", str(target), *CHEAP], root, target, capsys)
-    finally:
-        shutil.rmtree(root)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -179,8 +175,8 @@ def test_random_scene_files(content, capped_march, capsys):
     )
 )
 def test_random_reference_curves(content, finished_run, capsys):
-    root = Path(tempfile.mkdtemp())
-    try:
+    with tempfile.TemporaryDirectory() as scratch:
+        root = Path(scratch)
         ref = root / "ref.csv"
         ref.write_bytes(content)
         run = root / "run"
@@ -196,8 +192,6 @@ def test_random_reference_curves(content, finished_run, capsys):
             assert {p for p in root.rglob("*")} == before
         new = {p for p in root.rglob("*")} - before
         assert all(p.parent == run and p.name.startswith("comparison_") for p in new), new
-    finally:
-        shutil.rmtree(root)
 
 
 @pytest.fixture(scope="module")
