@@ -39,7 +39,7 @@ MUMPS_LDLIBS ?= -ldmumps_seq -lmumps_common_seq -lpord_seq -lmpiseq_seq
 MUMPS_APT_PACKAGES := libmumps-seq-dev libopenblas0-pthread
 APT_INSTALL := DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends
 
-.PHONY: help run test test-fast lint bench docs petsc clean distclean
+.PHONY: help run test test-fast lint bench docs stress-docs petsc clean distclean
 .DEFAULT_GOAL := help
 
 help:
@@ -50,6 +50,7 @@ help:
 	@echo "make lint       ruff check fipyseg tests examples bench"
 	@echo "make bench      run bench/run_all.py"
 	@echo "make docs       build the HTML documentation into docs/_build/html"
+	@echo "make stress-docs run 'fipyseg stress' (coarse) and copy its table into docs/generated/"
 	@echo "make petsc      optional parallel engine: MPI from apt, petsc4py from PyPI (~10 min)"
 	@echo "make clean      remove build artefacts (keeps results/ and $(VENV))"
 	@echo "make distclean  clean, and remove $(VENV) too"
@@ -111,6 +112,16 @@ $(DOCS_STAMP): $(STAMP)
 docs: $(DOCS_STAMP)
 	$(BIN)/sphinx-build -q -b html docs docs/_build/html
 	@echo "Documentation is in docs/_build/html/index.html"
+
+# The stress table of docs/verification.rst is written by `fipyseg stress`, never typed in: the table is
+# copied whatever the outcome (it says which cases did not meet their expectation), then the
+# command's exit status is passed on.
+STRESS_OUT ?= build/stress
+stress-docs: $(STAMP) $(MUMPS_LIB)
+	@mkdir -p docs/generated
+	@status=0; $(BIN)/fipyseg stress --out $(STRESS_OUT) --resolution coarse --no-progress --overwrite || status=$$?; \
+	  cp $(STRESS_OUT)/stress_table.rst docs/generated/stress_table.inc && \
+	  echo "docs/generated/stress_table.inc written from $(STRESS_OUT)/stress.md"; exit $$status
 
 # Optional: PETSc/MPI engine. Neither `run` nor `test` depend on it.
 petsc: $(STAMP)

@@ -91,6 +91,9 @@ def _parser() -> _Parser:
     from .convergence import add_parser as add_convergence_parser
 
     add_convergence_parser(sub)
+    from .stress import add_parser as add_stress_parser
+
+    add_stress_parser(sub)
     return p
 
 
@@ -409,6 +412,10 @@ def main(argv: list[str] | None = None) -> int:
             from .convergence import main as convergence_main
 
             return convergence_main(args)
+        if args.command == "stress":
+            from .stress import main as stress_main
+
+            return stress_main(args)
         return _run(args)
     except SceneError as exc:
         _say("error", exc)

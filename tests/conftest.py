@@ -21,17 +21,14 @@ matplotlib.use("Agg")
 
 @pytest.fixture(autouse=True)
 def _raise_on_floating_point_errors():
-    """Turn numpy's division by zero and overflow into exceptions during each test.
+    """Turn numpy's division by zero, overflow and invalid operations into exceptions during each test.
 
-    `invalid` stays ignored: FiPy's convection terms compute the face Peclet number
-    as -convection/diffusion (AbstractConvectionTerm._getWeight), which is 0/0 on
-    faces where both coefficients vanish -- exactly what a DiffusionTerm with a
-    face coefficient of zero on the boundary or in air gives (FinesTransport with
-    diffusion). FiPy handles the NaN harmlessly. `under` is ignored too: FiPy's
-    convection terms underflow harmlessly (exp, squares) at large Peclet numbers.
-    Upwind, Exponential, PowerLaw, VanLeer and CentralDifference convection pass;
-    HybridConvectionTerm divides by a zero Peclet number and would raise.
-    A test needing other settings can open its own `with np.errstate(...)`.
+    Code that meets one of them on purpose opens its own narrow
+    ``np.errstate`` with a comment saying why (e.g. FiPy's convection
+    weights, -convection/diffusion, are 0/0 on faces where both coefficients
+    vanish: the sweeps of the submodels wrap the FiPy call). `under` stays
+    ignored: FiPy's convection terms underflow harmlessly (exp, squares) at
+    large Peclet numbers, and an underflow to 0 is not an error of the model.
     """
-    with np.errstate(divide="raise", over="raise", invalid="ignore", under="ignore"):
+    with np.errstate(divide="raise", over="raise", invalid="raise", under="ignore"):
         yield

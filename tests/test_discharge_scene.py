@@ -129,6 +129,7 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason="MODEL.md §6 finding 2 is not reproduced at the paper's K (docs/theory.rst, where the mass-flow "
     "deviation comes from): the wall layers and the converging flow's lead send the fines ahead",
 )
@@ -231,6 +232,7 @@ def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason="MODEL.md §6 finding 1 (coarse first) holds in the cylinder, not in the planar slice, far more of "
     "whose bed flows at any outlet speed (docs/theory.rst, the cylindrical silos)",
 )

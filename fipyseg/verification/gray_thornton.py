@@ -49,4 +49,6 @@ def logistic_z0(height: float, q: float, diffusion: float, omega0: float) -> flo
     def inventory(z0: float) -> float:
         return lam * (np.logaddexp(0.0, z0 / lam) - np.logaddexp(0.0, (z0 - height) / lam)) - omega0 * height
 
-    return brentq(inventory, -height, 2.0 * height, xtol=1e-15 * height)
+    # the root lies within a few lam of [0, H] unless omega0 is within e^-40 of 0 or 1: at a low
+    # Peclet number (lam > H) it lies well outside [-H, 2H]
+    return brentq(inventory, -height - 40.0 * lam, 2.0 * height + 40.0 * lam, xtol=1e-15 * height)
