@@ -42,3 +42,12 @@ class RunInterruptedError(FipysegError):
     def __init__(self, message: str, exit_code: int = 1) -> None:
         self.exit_code = exit_code
         super().__init__(message)
+
+
+class RunStoppedError(FipysegError):
+    """A run stopped before its end (a time step that could not be completed).
+
+    What it computed up to its last accepted step was written like a
+    finished run's results, with ``summary.json``'s ``status`` = ``"stopped"``
+    and the reason in ``stop_message``.
+    """

@@ -20,7 +20,7 @@ import numpy as np
 from .core.observers import CheckpointObserver, ConservationObserver, Observer, ProgressObserver
 from .core.submodel import Submodel
 from .core.sweep import DEFAULT_TARGET_SWEEPS, SweepManager, TimeControl, read_checkpoint
-from .errors import RunInterruptedError, SceneError, TimeStepError
+from .errors import RunInterruptedError, RunStoppedError, SceneError, TimeStepError
 from .geometry import ColumnGeometry, HopperSectorGeometry, make_mesh
 from .outdir import check_target, new_stage, publish, remove_stage, resolve_target, staging_dir
 from .output import (
@@ -226,9 +226,13 @@ def summarize(run: Run, runtime_s: float) -> dict[str, Any]:
         "max_cfl": st.max_cfl,
         "time_per_step_s": runtime_s / st.steps if st.steps else 0.0,
         "t_end_s": run.t_end,
+        "t_reached_s": m.t,
         "mesh": report.as_dict(),
         "submodels": [sm.name for sm in m.submodels],
         "warnings": list(run.scene.warnings),
+        "status": "completed" if m.failure is None else "stopped",
+        # why the run stopped before its end (the limit hit and the scene value to change), or None
+        "stop_message": None if m.failure is None else str(m.failure),
     }
     summary.update(field_checks(run))
     if run.species is not None:
@@ -348,7 +352,7 @@ def resume_scene(out: Path, *, progress: bool = False, observers: list[Observer]
             )
         scene = load_scene(str(stage / "scene.toml"))
     except KeyboardInterrupt as exc:
-        raise _stopped(out, stage, exc) from exc
+        raise _stopped(out, stage) from exc
     return _execute(scene, out, stage, progress, resume=True, overwrite=False, observers=observers)
 
 
@@ -357,20 +361,18 @@ def scene_fingerprint(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _stopped(out: Path, stage: Path, exc: BaseException) -> RunInterruptedError:
-    """The one-line report of a run stopped with a checkpoint kept: exit 130 for Ctrl-C, 1 for a failed step."""
+def _stopped(out: Path, stage: Path) -> RunInterruptedError:
+    """The one-line report of a run interrupted with a checkpoint kept (exit code 130)."""
     try:
         meta, _ = read_checkpoint(stage / CHECKPOINT, arrays=False)
         at = f" (t = {float(meta['t']):.6g} s, step {int(meta['step'])})"
     except (SceneError, TypeError, ValueError):
         at = ""
-    where = (
-        f"the resumable state{at} is kept in {str(stage)!r}; "
-        f"continue with: fipyseg run --resume {shlex.quote(str(out))}"
+    return RunInterruptedError(
+        f"interrupted; the resumable state{at} is kept in {str(stage)!r}; "
+        f"continue with: fipyseg run --resume {shlex.quote(str(out))}",
+        exit_code=130,
     )
-    if isinstance(exc, KeyboardInterrupt):
-        return RunInterruptedError(f"interrupted; {where}", exit_code=130)
-    return RunInterruptedError(f"failed: {exc}; {where}", exit_code=1)
 
 
 def _execute(
@@ -388,11 +390,16 @@ def _execute(
         if not (stage / CHECKPOINT).exists():
             remove_stage(stage)
             raise
-        if isinstance(exc, (KeyboardInterrupt, TimeStepError)):
-            raise _stopped(out, stage, exc) from exc
+        if isinstance(exc, KeyboardInterrupt):
+            raise _stopped(out, stage) from exc
         raise  # e.g. a refused checkpoint: kept, with the staging folder
     (stage / CHECKPOINT).unlink(missing_ok=True)
     publish(stage, out, overwrite)
+    if summary["status"] == "stopped":
+        raise RunStoppedError(
+            f"{summary['stop_message']}; what the run computed up to t = {summary['t_reached_s']:.6g} s is in "
+            f"{str(out)!r} (summary.json: status 'stopped')"
+        )
     return summary
 
 
@@ -412,7 +419,10 @@ def _run_in(
         )
         run.manager.identity["scene"] = scene_fingerprint(stage / "scene.toml")  # as staged, whatever wrote it
     build_s = time.perf_counter() - start
-    run.manager.run(run.t_end, run.output_times)
+    try:
+        run.manager.run(run.t_end, run.output_times)
+    except TimeStepError:  # written like a finished run up to the last accepted step, and marked stopped
+        pass
     runtime = build_s + run.manager.stats.wall_time_s
     summary = summarize(run, runtime)
     if "profiles" in run.observers:

@@ -14,7 +14,8 @@ expectation:
   Courant number a fixed step reaches);
 - ``stopped``: the run stops (a :class:`~fipyseg.errors.TimeStepError`
   reported by the study layer as one line) with a message that holds the
-  declared fragment;
+  declared fragment, and keeps what it computed up to the stop
+  (``summary.json`` with ``status = "stopped"``);
 - ``refused``: the scene is refused before anything runs, with a
   :class:`~fipyseg.errors.SceneError` naming the declared field (what
   ``fipyseg run`` reports with exit code 2).
@@ -613,8 +614,11 @@ def evaluate(
     if status not in ("done", "reused"):
         outcome = "stopped"
         if case.expect == "stopped":
-            met = case.message in message
-            why = "" if met else f"the stop message does not hold {case.message!r}"
+            kept = summary is not None and summary.get("status") == "stopped"
+            met = case.message in message and kept
+            why = "" if met else (
+                f"the stop message does not hold {case.message!r}" if kept else "what it computed was not kept"
+            )
         else:
             met, why = False, f"expected {case.expect}, stopped"
         return CaseResult(case, outcome, met, why, message)

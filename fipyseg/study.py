@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .core.observers import Observer
-from .errors import FipysegError, RunInterruptedError, SceneError
+from .errors import FipysegError, RunInterruptedError, RunStoppedError, SceneError
 
 if TYPE_CHECKING:  # the run machinery loads when a study starts
     from .core.sweep import SweepManager
@@ -123,7 +123,8 @@ class RunOutcome:
         Wall time of the run that made the result (s): the earlier run's for a reused result
         (``summary.json``'s ``runtime_s``), the time spent for a failed one.
     summary
-        The run's ``summary.json``, None if it failed.
+        The run's ``summary.json``; None if it failed, except for a run that stopped on a time step
+        (its results up to the stop, ``status = "stopped"``).
     """
 
     spec: RunSpec
@@ -175,6 +176,18 @@ def finished_result(folder: Path, expected: dict[str, Any]) -> dict[str, Any] | 
     except (OSError, UnicodeDecodeError, ValueError):
         return None
     return summary if isinstance(summary, dict) else None
+
+
+def earlier_outcome(spec: RunSpec, folder: Path, expected: dict[str, Any]) -> RunOutcome | None:
+    """The outcome of an earlier run of ``expected`` in ``folder`` (reused, or failed where it stopped), else None."""
+    summary = finished_result(folder, expected)
+    if summary is None:
+        return None
+    wall = float(summary.get("runtime_s", 0.0))
+    if summary.get("status") == "stopped":  # the same scene would stop at the same step again
+        message = str(summary.get("stop_message") or "stopped").splitlines()[0]
+        return RunOutcome(spec, folder, "failed", message, wall, summary)
+    return RunOutcome(spec, folder, "reused", wall_s=wall, summary=summary)
 
 
 def validate_specs(specs: Sequence[RunSpec]) -> list[Scene]:
@@ -419,9 +432,9 @@ def execute_run(
 
     start = time.perf_counter()
     folder = Path(folder)
-    summary = finished_result(folder, expected)
-    if summary is not None:
-        return RunOutcome(spec, folder, "reused", wall_s=float(summary.get("runtime_s", 0.0)), summary=summary)
+    earlier = earlier_outcome(spec, folder, expected)
+    if earlier is not None:
+        return earlier
     try:
         scene = load_scene(spec.source, list(spec.assignments), spec.resolution)
         stop = scene.data.get("discharge", {}).get("stop_fraction")
@@ -437,6 +450,9 @@ def execute_run(
         if exc.exit_code == 130:  # Ctrl-C: the checkpoint is kept, and the whole study stops
             raise KeyboardInterrupt(str(exc)) from exc
         return RunOutcome(spec, folder, "failed", _one_line(exc), time.perf_counter() - start)
+    except RunStoppedError as exc:  # its results up to the stop are in the folder, marked stopped
+        stopped = finished_result(folder, expected)
+        return RunOutcome(spec, folder, "failed", _one_line(exc), time.perf_counter() - start, stopped)
     except Exception as exc:  # one run's failure is recorded, the study goes on
         return RunOutcome(spec, folder, "failed", _one_line(exc), time.perf_counter() - start)
     return RunOutcome(spec, folder, "done", wall_s=float(summary.get("runtime_s", 0.0)), summary=summary)
@@ -529,9 +545,9 @@ def run_study(
         todo, sizes = [], {}
         for spec, scene, scene_data in zip(specs, scenes, expected, strict=True):
             folder = run_folder(root, spec)
-            summary = finished_result(folder, scene_data)
-            if summary is not None:  # no process for what is done
-                record(RunOutcome(spec, folder, "reused", wall_s=float(summary.get("runtime_s", 0.0)), summary=summary))
+            earlier = earlier_outcome(spec, folder, scene_data)
+            if earlier is not None:  # no process for what is done
+                record(earlier)
             else:
                 todo.append((spec, folder, scene_data))
                 sizes[spec] = spec.cost if spec.cost is not None else _size(scene)

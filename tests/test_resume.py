@@ -287,14 +287,20 @@ def test_ctrl_c_before_the_first_checkpoint_exits_130_and_keeps_nothing(tmp_path
     assert not out.exists() and not staging_dir(out).exists()
 
 
-def test_a_failed_step_after_a_checkpoint_exits_1_and_names_the_resume_command(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("step", [5, 15])  # before and after the first checkpoint (every 10 steps)
+def test_a_failed_step_keeps_what_the_run_computed(tmp_path, monkeypatch, capsys, step):
     out = tmp_path / "column"
-    _stop_at(monkeypatch, [15], error=TimeStepError)
+    _stop_at(monkeypatch, [step], error=TimeStepError)
     assert main(_column_args(out)) == 1
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("fipyseg: failed: stopped by the test; the resumable state")
-    assert err.rstrip().endswith(f"continue with: fipyseg run --resume {out}")
-    assert (staging_dir(out) / CHECKPOINT).is_file()
+    assert err.count("\n") == 1 and err.startswith("fipyseg: failed: stopped by the test; what the run computed up to")
+    assert repr(str(out)) in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "stopped" and summary["stop_message"] == "stopped by the test"
+    assert summary["steps"] == step and summary["t_reached_s"] < summary["t_end_s"]
+    rows = (out / "profiles.csv").read_text().splitlines()
+    assert float(rows[-1].split(",")[0]) == pytest.approx(summary["t_reached_s"])  # the last output is the stop
+    assert not staging_dir(out).exists() and not (out / CHECKPOINT).exists()
 
 
 # -- what repeats on resume, and when checkpoints are written ------------------------------------------

@@ -33,9 +33,10 @@ def test_runs_failures_and_reuse(tmp_path):
     a, broken = first
     assert a.folder == tmp_path / "runs" / "a" and (a.folder / "summary.json").is_file()
     assert a.summary["cells"] == 40 and a.wall_s == a.summary["runtime_s"]
-    # the failure is one line naming what failed, and leaves no folder behind
+    # the failure is one line naming what failed; what the run computed before it is kept, marked stopped
     assert "did not converge" in broken.message and "\n" not in broken.message
-    assert broken.summary is None and not broken.folder.exists()
+    assert broken.summary["status"] == "stopped" and broken.summary["steps"] == 0
+    assert (broken.folder / "summary.json").is_file()
     text = stream.getvalue()
     assert "a: 40 cells" in text and "done" in text and "broken: failed:" in text
 
@@ -43,7 +44,8 @@ def test_runs_failures_and_reuse(tmp_path):
     again = run_study(specs, tmp_path)
     assert [o.status for o in again] == ["reused", "failed"]
     assert again[0].summary == a.summary and again[0].wall_s == a.wall_s
-    # reusing is reading two files; the broken run is tried again and fails in its first step
+    # reusing is reading two files; the broken run's stop is read back, not run again
+    assert again[1].message == broken.message.split("; what the run computed")[0]
     assert time.perf_counter() - start < a.wall_s + 5.0
 
     # another scene under the same name is run again, not reused

@@ -281,6 +281,8 @@ class SweepManager:
         #: what a checkpoint must match to be restored (e.g. ``{"scene": sha256 of scene.toml}``);
         #: the mesh's :func:`mesh_fingerprint` is always checked
         self.identity: dict[str, str] = {}
+        #: the :class:`TimeStepError` that stopped :meth:`run` (after its observers closed their outputs)
+        self.failure: TimeStepError | None = None
 
     def request_stop(self, reason: str) -> None:
         """Ask :meth:`run` to return after the current step (e.g. a silo has emptied)."""
@@ -574,7 +576,10 @@ class SweepManager:
         ``t_end``; :meth:`on_step` after every step, after any output;
         :meth:`on_between_steps` after that, unless the run ends there. An
         observer may end the run early with :meth:`request_stop`; its last
-        step is then an output time as well. FiPy's ``setValue`` takes the
+        step is then an output time as well. A step that cannot be completed
+        ends the run at the last accepted step, which is an output time too;
+        after the observers have finished, its :class:`TimeStepError` is
+        raised (and kept in :attr:`failure`). FiPy's ``setValue`` takes the
         serial fast path until the run returns or raises
         (:mod:`fipyseg.core.serial_values`).
         """
@@ -602,7 +607,13 @@ class SweepManager:
                 dt = target - self.t
             proposed = self.dt
             rejected = self.stats.rejected_steps
-            used = self.advance_one(dt)
+            try:
+                used = self.advance_one(dt)
+            except TimeStepError as exc:  # the state is the last accepted step's: the outputs close there
+                self.failure = exc
+                for ob in self.observers:
+                    ob.on_output(self)
+                break
             if self.time.adaptive and used < proposed and self.stats.rejected_steps == rejected:
                 # the step was only shortened to hit an output time: keep the old proposal
                 self.dt = max(self.dt, proposed)
@@ -626,4 +637,6 @@ class SweepManager:
         self._run_start = None
         for ob in self.observers:
             ob.on_finish(self)
+        if self.failure is not None:
+            raise self.failure
         return self.stats

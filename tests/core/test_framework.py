@@ -85,10 +85,24 @@ def test_failing_step_is_rolled_back_and_halved():
     assert mgr.t == pytest.approx(1.0)
 
 
-def test_fixed_step_failure_raises_a_clear_error():
+def test_fixed_step_failure_raises_a_clear_error_after_closing_the_outputs():
+    class Record(Observer):
+        def __init__(self):
+            self.outputs, self.finished = [], False
+
+        def on_output(self, run):
+            self.outputs.append(run.t)
+
+        def on_finish(self, run):
+            self.finished = True
+
+    rec = Record()
     mgr = _manager([_Fake("ode", fail_above_dt=0.1)], dt=0.4, adaptive=False)
-    with pytest.raises(TimeStepError, match="fixed dt = 0.4 s failed"):
+    mgr.observers.append(rec)
+    with pytest.raises(TimeStepError, match="fixed dt = 0.4 s failed") as failed:
         mgr.run(1.0)
+    assert mgr.failure is failed.value
+    assert rec.outputs == [0.0, 0.0] and rec.finished  # the start, then the stop at the last accepted state
 
 
 def test_cfl_limits_the_adaptive_step_and_outputs_are_hit_exactly():

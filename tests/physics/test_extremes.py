@@ -123,9 +123,12 @@ def test_a_stop_where_completion_was_expected_fails():
     assert result.outcome == "stopped" and not result.met
 
 
-def test_a_declared_stop_passes_only_with_its_message():
-    assert _judge("stopped", "failed", "phi left [0, 1]; raise domain.advection_substeps", message="substeps").met
-    assert not _judge("stopped", "failed", "did not converge", message="substeps").met
+def test_a_declared_stop_passes_only_with_its_message_and_what_it_computed():
+    kept = {**_GOOD, "status": "stopped"}
+    line = "phi left [0, 1]; raise domain.advection_substeps"
+    assert _judge("stopped", "failed", line, summary=kept, message="substeps").met
+    assert not _judge("stopped", "failed", line, summary=None, message="substeps").met  # nothing kept
+    assert not _judge("stopped", "failed", "did not converge", summary=kept, message="substeps").met
     assert not _judge("stopped", "done", summary=_GOOD, message="substeps").met  # it was to stop
 
 
