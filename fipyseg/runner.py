@@ -258,7 +258,7 @@ def field_checks(run: Run) -> dict[str, Any]:
 
     - ``nonfinite_fields``: the names of the fields holding a NaN or an
       infinite value (empty: every field is finite);
-    - ``speed_max_m_s``: the largest speed |u| (m/s) in the granular region
+    - ``speed_max_m_s``: the largest speed ``|u|`` (m/s) in the granular region
       (phi >= 1/2, everywhere without phi), None without a velocity field;
     - ``omega_min_all`` / ``omega_max_all``: omega over every cell, air included
       (``omega_min``/``omega_max`` are over the granular region);
