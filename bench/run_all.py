@@ -35,6 +35,8 @@ OWN_PAGES = {
     "flow": ROOT / "docs" / "flow_formulations.md",
     "flow_formulations": ROOT / "docs" / "flow_formulations.md",
     "segregated": ROOT / "docs" / "flow_formulations.md",
+    # writes the files docs/performance.md and docs/verification.rst include
+    "convergence": ROOT / "docs" / "generated",
 }
 
 

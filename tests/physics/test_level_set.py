@@ -165,6 +165,23 @@ def test_fill_height_profile_and_contract(tmp_path):
     assert np.allclose(phi, ls.profile(y - 0.4))
 
 
+def test_interface_width_in_metres_is_the_same_on_every_mesh(tmp_path):
+    """``interface_width`` fixes eps in metres: the same eps, and the same initial profile, on two meshes."""
+    for h in (0.1, 0.05):
+        tied = _small_case(tmp_path / f"tied{h}", h, fill_height=0.4)
+        fixed = _small_case(tmp_path / f"fixed{h}", h, fill_height=0.4, interface_width=0.03)
+        assert np.allclose(tied.epsilon, 0.5 * tied.h)  # the default follows the cells
+        assert np.all(fixed.epsilon == 0.03)
+        y = fixed.mesh.mesh.cellCenters.value[1]
+        assert np.allclose(fixed.phi.value, 0.5 * (1.0 - np.tanh((y - 0.4) / 0.06)))
+        # the re-initialisation with the fixed eps stays conservative and bounded
+        new = fixed.reinitialise(fixed.phi_initial, 20)
+        assert interface_errors(fixed.mesh.mesh, new, fixed.phi_initial)["area_error"] < 1e-13
+        assert new.min() > -1e-12 and new.max() < 1.0 + 1e-6
+    with pytest.raises(SceneError, match="interface_width"):
+        ConservativeLevelSet.resolve_params({"interface_width": 0.0}, "domain")
+
+
 def test_sweeps_repeat_and_rollback_restores(tmp_path):
     ls = _small_case(tmp_path, fill_height=0.5, reinit_every=1)
     before = np.array(ls.phi.value, copy=True)
