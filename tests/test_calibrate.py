@@ -77,6 +77,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+@pytest.mark.slow
 def test_calibration_recovers_the_true_k(calibrated):
     # measured (loaded two-core machine, xtol 0.01, stop at 20 %): K -3.002 and -1.502 in 9 and 8 runs,
     # NRMSE 0.01 %; the runs at the first trial point |K| = 2.05 were off by 5 % and 2.6 %
@@ -93,6 +94,7 @@ def test_calibration_recovers_the_true_k(calibrated):
         assert float(r["size_ratio"]) == pytest.approx(2.24 / 0.521, rel=1e-3)
 
 
+@pytest.mark.slow
 def test_every_evaluation_is_a_recorded_run(calibrated):
     out, _ = calibrated
     evals = _rows(out / "evaluations.csv")
@@ -114,6 +116,7 @@ def test_every_evaluation_is_a_recorded_run(calibrated):
         assert float(best["K"]) == pytest.approx(float(cal["K_best"]), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_correlation_and_figures(calibrated):
     out, _ = calibrated
     corr = json.loads((out / "correlation.json").read_text())

@@ -197,6 +197,7 @@ def test_output_folders_that_are_refused(tmp_path, capsys, monkeypatch):
     assert "current folder" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_failed_levels_are_recorded_and_other_settings_need_overwrite(tmp_path, capsys):
     """Levels whose first step cannot converge: rows that say so, exit 1; then the folder's settings rule."""
     out = tmp_path / "study"

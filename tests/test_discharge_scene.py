@@ -22,6 +22,9 @@ from fipyseg.discharge import nrmse, read_curve
 from fipyseg.runner import RunInterruptedError, run_scene, staging_dir
 from fipyseg.scene import load_scene
 
+#: whole silo discharges (minutes in all): deselected by make test-fast
+pytestmark = pytest.mark.slow
+
 QUIET = ["--resolution", "coarse", "--no-progress"]
 
 

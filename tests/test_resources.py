@@ -83,6 +83,7 @@ def test_cell_estimate_follows_the_refinement():
     assert estimate_cells(unrefined.with_cell_size(funnel.cell_size / 4)) == pytest.approx(16 * base, rel=0.1)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="reads the peak memory from /proc (Linux)")
 def test_memory_estimate_bounds_a_real_run(tmp_path):
     """The peak resident memory of a short coarse discharge lies under the estimate, and not far under."""
@@ -227,6 +228,7 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table from /proc")
 def test_ctrl_c_stops_a_long_meshing_at_once(tmp_path):
     """A silo meshed at 20 micrometres (tens of millions of cells, minutes of gmsh) with the limits raised:

@@ -105,6 +105,7 @@ def discharge_reference(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "steps",
     [(130,), (95, 210)],  # checkpoints at 120; at 80 and at 200
@@ -118,6 +119,7 @@ def test_an_interrupted_discharge_resumes_to_the_same_files(discharge_reference,
     _assert_same_results(discharge_reference, out)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("steps", [(33,), (15, 44)], ids=["once", "twice"])
 def test_an_interrupted_column_resumes_to_the_same_files(tmp_path, monkeypatch, steps):
     reference = tmp_path / "reference"
@@ -128,6 +130,7 @@ def test_an_interrupted_column_resumes_to_the_same_files(tmp_path, monkeypatch, 
     _assert_same_results(reference, out)
 
 
+@pytest.mark.slow
 def test_interrupted_run_resumes_to_the_same_result(tmp_path, monkeypatch, capsys):
     reference = tmp_path / "reference"
     run_scene(_scene(), reference)

@@ -11,6 +11,7 @@ what exposes the caching with PowerLawConvectionTerm.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from fipyseg.physics import FinesTransport, PrescribedFlow
 
@@ -51,6 +52,7 @@ def _final_omega(tmp_path, name: str) -> np.ndarray:
     return np.array(run.species.omega.value)
 
 
+@pytest.mark.slow
 def test_reused_equation_matches_rebuilt_equation(tmp_path):
     try:
         reused = _final_omega(tmp_path, "fines_transport")

@@ -18,6 +18,7 @@ import pytest
 from fipyseg.errors import SceneError
 from fipyseg.stress import (
     CASES,
+    COLUMN,
     CONSERVATION_TOLERANCE,
     StressCase,
     evaluate,
@@ -32,7 +33,8 @@ REFUSED = [c for c in CASES if c.expect == "refused"]
 
 
 def _param(case: StressCase):
-    marks = [pytest.mark.slow] if case.slow else []
+    # the silo discharges are slow in all (make test-fast keeps the column cases and the judging)
+    marks = [pytest.mark.slow] if case.slow or case.source != COLUMN else []
     return pytest.param(case.name, id=case.name, marks=marks)
 
 

@@ -55,6 +55,7 @@ def vortex(tmp_path_factory) -> list[dict]:
 L1_BOUNDS = {"zalesak": (0.0123, 0.0069), "vortex": (0.0142, 0.0060)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["zalesak", "vortex"])
 def test_benchmark_conservative_bounded_converging(name, request):
     rows = request.getfixturevalue(name)
@@ -71,6 +72,7 @@ def test_benchmark_conservative_bounded_converging(name, request):
     assert l1[0] < L1_BOUNDS[name][0] and l1[1] < L1_BOUNDS[name][1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["zalesak", "vortex"])
 def test_reinitialisation_does_not_hurt(name, request, tmp_path):
     """The tuned re-initialisation lowers the shape error against pure advection (coarse mesh)."""

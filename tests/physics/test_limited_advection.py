@@ -32,6 +32,9 @@ from fipyseg.verification import gray_thornton_fronts
 
 from .conftest import make_run
 
+#: mesh-convergence runs of the limited advection: deselected by make test-fast
+pytestmark = pytest.mark.slow
+
 BUMP = (0.5, 0.75, 0.08)  # centre x, y (m) and width (m) of the Gaussian bump
 SLOT = (0.5, 0.75, 0.15, 0.025, 0.85)  # centre x, y, radius, slot half-width, slot top (m)
 

@@ -19,6 +19,9 @@ from fipyseg.geometry import make_mesh, preset_info
 from fipyseg.physics import ArtoniRheology, ConservativeLevelSet, GranularEnergy, Mixture, NavierStokes
 from fipyseg.silo import DISCHARGE_TIME, FLOW_CLOSURE, GLASS_BEADS, SHORT_FLOW_RATES
 
+#: whole silo discharges: deselected by make test-fast
+pytestmark = pytest.mark.slow
+
 MIXTURE = Mixture(*GLASS_BEADS["4.3"], omega0=0.2, rho_bulk=1450.0)
 
 

@@ -66,6 +66,7 @@ def test_gray_thornton_shocks_and_complete_segregation(tmp_path):
     assert run.species.conservation_error() < 1e-12
 
 
+@pytest.mark.slow
 def test_logistic_steady_state_converges_at_first_order(tmp_path):
     diffusion = Q * H / 20  # Peclet 20: interface width D/q = H/20
     z0 = logistic_z0(H, Q, diffusion, OMEGA0)
