@@ -38,10 +38,8 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import math
 import os
-import shutil
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -65,7 +63,6 @@ FORMAL_ORDER = 1.0
 #: written before the user's --set: the levels write no VTK fields
 LEVEL_DEFAULTS = ("output.fields=false",)
 LEVELS_GROUP = "levels"
-STUDY_FILE = "study.json"
 FILES = ("convergence.csv", "convergence.json", "error_vs_time.png", "outlet_uncertainty.png")
 
 
@@ -371,62 +368,11 @@ def level_specs(settings: Settings) -> tuple[list[RunSpec], list[Scene]]:
 
 
 # -- the output folder ----------------------------------------------------------------------
-def _marker_kind(folder: Path) -> str | None:
-    from .outdir import MARKER
-
-    try:
-        return json.loads((folder / MARKER).read_text(encoding="utf-8")).get("kind")
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
 def check_study_folder(out: str | Path, settings: Settings, overwrite: bool) -> tuple[Path, bool]:
-    """The resolved study folder and whether it holds this study already (to be continued).
+    """The resolved study folder and whether it holds this study already (:func:`fipyseg.study.check_study_folder`)."""
+    from . import study
 
-    An empty or missing folder starts a study; one of fipyseg's convergence
-    studies with the same settings is continued; anything else of
-    fipyseg's is replaced only with ``overwrite``; a folder fipyseg did not
-    write is refused (:func:`fipyseg.outdir.check_target`).
-    """
-    from .outdir import check_target, is_fipyseg_folder, resolve_target
-
-    target = resolve_target(out)
-    if target.exists() and not target.is_dir():
-        raise SceneError("--out", f"{str(out)!r} exists and is not a folder")
-    if not target.is_dir() or not any(target.iterdir()):
-        return target, False
-    if not is_fipyseg_folder(target):
-        check_target(target, True)  # raises: not written by fipyseg
-    stored = None
-    if _marker_kind(target) == "convergence":
-        try:
-            stored = json.loads((target / STUDY_FILE).read_text(encoding="utf-8")).get("settings")
-        except (OSError, ValueError, AttributeError):
-            stored = None
-    if stored == settings.as_dict() and not overwrite:
-        return target, True
-    if overwrite:
-        return target, False
-    if stored is None:
-        what = f"another fipyseg result ({_marker_kind(target) or 'unknown kind'})"
-    else:
-        diff = [f"{k} {stored.get(k)!r}" for k, v in settings.as_dict().items() if stored.get(k) != v]
-        what = "a convergence study of other settings (" + ", ".join(diff) + ")"
-    raise SceneError("--out", f"{str(out)!r} holds {what}: use --overwrite to replace it, or another folder")
-
-
-def _start_folder(target: Path, settings: Settings, continuing: bool) -> None:
-    from .outdir import write_marker
-
-    try:
-        if not continuing and target.exists():
-            shutil.rmtree(target)  # checked: empty, or an earlier result of fipyseg's given --overwrite
-        (target / LEVELS_GROUP).mkdir(parents=True, exist_ok=True)
-        if not continuing:
-            write_marker(target, "convergence")
-            _write_text(target / STUDY_FILE, json.dumps({"settings": settings.as_dict()}, indent=2) + "\n")
-    except OSError as exc:
-        raise SceneError("--out", f"cannot create {str(target)!r}: {exc.strerror or exc}") from None
+    return study.check_study_folder(out, "convergence", settings.as_dict(), overwrite)
 
 
 def _write_text(path: Path, text: str) -> None:
@@ -454,8 +400,10 @@ def convergence_study(
     from .study import run_study
 
     specs, scenes = level_specs(settings)
+    from . import study
+
     target, continuing = check_study_folder(out, settings, overwrite)
-    _start_folder(target, settings, continuing)
+    study.start_study_folder(target, "convergence", settings.as_dict(), continuing, [LEVELS_GROUP])
     outcomes = run_study(specs, target, jobs=jobs, progress=progress, executor=executor, scenes=scenes)
     return write_results(target, settings, outcomes)
 

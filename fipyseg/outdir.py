@@ -88,6 +88,13 @@ def is_fipyseg_folder(folder: Path) -> bool:
         return False
 
 
+def marker_kind(folder: Path) -> str | None:
+    """The kind of result fipyseg's marker in ``folder`` names (``run``, ``mesh``, ...), None without one."""
+    if not is_fipyseg_folder(folder):
+        return None
+    return json.loads((Path(folder) / MARKER).read_text(encoding="utf-8")).get("kind")
+
+
 def write_marker(folder: Path, kind: str) -> None:
     """Mark ``folder`` as written by fipyseg (``kind``: ``run``, ``mesh``, ``calibration``, ...)."""
     info = {

@@ -36,10 +36,8 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import math
 import os
-import shutil
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -62,7 +60,6 @@ EXPECTATIONS = ("completed", "stopped", "refused")
 #: fines and solids: |in domain + discharged - initial| / initial at most this (-)
 CONSERVATION_TOLERANCE = 1e-8
 CASES_GROUP = "cases"
-STUDY_FILE = "study.json"
 FILES = ("stress.csv", "stress.md", "stress_table.rst")
 
 #: written before every case's own assignments: no VTK fields, no figures
@@ -708,46 +705,12 @@ def main(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _marker_kind(folder: Path) -> str | None:
-    from .outdir import MARKER
-
-    try:
-        return json.loads((folder / MARKER).read_text(encoding="utf-8")).get("kind")
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
 def _start_folder(out: str | Path, settings: dict[str, Any], overwrite: bool) -> Path:
     """Check and prepare the suite's folder: an earlier suite of the same settings is continued (its runs reused)."""
-    from .outdir import check_target, is_fipyseg_folder, resolve_target, write_marker
+    from .study import check_study_folder, start_study_folder
 
-    target = resolve_target(out)
-    continuing = False
-    if target.is_dir() and any(target.iterdir()):
-        if not is_fipyseg_folder(target):
-            check_target(target, True)  # raises: not written by fipyseg
-        stored = None
-        if _marker_kind(target) == "stress":
-            try:
-                stored = json.loads((target / STUDY_FILE).read_text(encoding="utf-8")).get("settings")
-            except (OSError, ValueError, AttributeError):
-                stored = None
-        continuing = stored == settings and not overwrite
-        if not continuing and not overwrite:
-            raise SceneError(
-                "--out", f"{str(out)!r} holds another fipyseg result: use --overwrite to replace it, or another folder"
-            )
-    else:
-        check_target(target, overwrite)
-    try:
-        if not continuing and target.exists():
-            shutil.rmtree(target)  # checked: empty, or an earlier result of fipyseg's given --overwrite
-        (target / CASES_GROUP).mkdir(parents=True, exist_ok=True)
-        if not continuing:
-            write_marker(target, "stress")
-            (target / STUDY_FILE).write_text(json.dumps({"settings": settings}, indent=2) + "\n", encoding="utf-8")
-    except OSError as exc:
-        raise SceneError("--out", f"cannot create {str(target)!r}: {exc.strerror or exc}") from None
+    target, continuing = check_study_folder(out, "stress", settings, overwrite)
+    start_study_folder(target, "stress", settings, continuing, [CASES_GROUP])
     return target
 
 

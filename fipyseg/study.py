@@ -178,6 +178,78 @@ def finished_result(folder: Path, expected: dict[str, Any]) -> dict[str, Any] | 
     return summary if isinstance(summary, dict) else None
 
 
+#: a study folder's record of the settings it was made with
+STUDY_FILE = "study.json"
+
+
+def check_study_folder(out: str | Path, kind: str, settings: dict[str, Any], overwrite: bool) -> tuple[Path, bool]:
+    """The resolved folder of a study of ``kind`` and whether it holds this study already (to be continued).
+
+    An empty or missing folder starts the study; a study of the same kind
+    and ``settings`` is continued (its finished runs reused); anything else
+    of fipyseg's is replaced only with ``overwrite``; a folder fipyseg did
+    not write is refused (:func:`fipyseg.outdir.check_target`). Nothing is
+    written.
+    """
+    import json
+
+    from .outdir import check_target, is_fipyseg_folder, marker_kind, resolve_target
+
+    target = resolve_target(out)
+    if target.exists() and not target.is_dir():
+        raise SceneError("--out", f"{str(out)!r} exists and is not a folder")
+    if not target.is_dir() or not any(target.iterdir()):
+        return target, False
+    if not is_fipyseg_folder(target):
+        check_target(target, True)  # raises: not written by fipyseg
+    stored = None
+    if marker_kind(target) == kind:
+        try:
+            stored = json.loads((target / STUDY_FILE).read_text(encoding="utf-8")).get("settings")
+        except (OSError, ValueError, AttributeError):
+            stored = None
+    if stored == settings and not overwrite:
+        return target, True
+    if overwrite:
+        return target, False
+    if stored is None:
+        what = f"another fipyseg result ({marker_kind(target) or 'unknown kind'})"
+    else:
+        diff = [f"{k} {stored.get(k)!r}" for k, v in settings.items() if stored.get(k) != v]
+        what = f"a {kind} study of other settings (" + ", ".join(diff) + ")"
+    raise SceneError("--out", f"{str(out)!r} holds {what}: use --overwrite to replace it, or another folder")
+
+
+def start_study_folder(
+    target: Path, kind: str, settings: dict[str, Any], continuing: bool, groups: Sequence[str]
+) -> None:
+    """Create (or keep, when ``continuing``) a study folder checked by :func:`check_study_folder`.
+
+    A folder that is not continued is emptied first (it was checked to be
+    empty, or fipyseg's own result given ``--overwrite``), then marked as
+    ``kind`` with ``settings`` recorded in :data:`STUDY_FILE`; ``groups``
+    are the subfolders of its runs.
+    """
+    import json
+    import shutil
+
+    from .outdir import write_marker
+
+    try:
+        if not continuing and target.exists():
+            shutil.rmtree(target)
+        for group in groups:
+            (target / group).mkdir(parents=True, exist_ok=True)
+        if not continuing:
+            write_marker(target, kind)
+            text = json.dumps({"settings": settings}, indent=2) + "\n"
+            tmp = target / f".{STUDY_FILE}.tmp"
+            tmp.write_text(text, encoding="utf-8")
+            os.replace(tmp, target / STUDY_FILE)
+    except OSError as exc:
+        raise SceneError("--out", f"cannot create {str(target)!r}: {exc.strerror or exc}") from None
+
+
 def earlier_outcome(spec: RunSpec, folder: Path, expected: dict[str, Any]) -> RunOutcome | None:
     """The outcome of an earlier run of ``expected`` in ``folder`` (reused, or failed where it stopped), else None."""
     summary = finished_result(folder, expected)
