@@ -12,15 +12,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .errors import FipysegError, RunInterruptedError, SceneError
+from .errors import FipysegError, RunInterruptedError, SceneError, one_line
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130  #: Ctrl-C (128 + SIGINT)
-
-
-def one_line(text: object) -> str:
-    """``text`` with every character that would break or hide a line (newlines, other controls) escaped."""
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
 
 def _say(kind: str, text: object) -> None:
@@ -269,7 +264,8 @@ def _run(args: argparse.Namespace) -> int:
             _say("warning", warning)
         check_output_dir(out, args.overwrite)
         summary = run_scene(scene, out, overwrite=args.overwrite, progress=progress)
-    line = f"{summary['scene']}: {summary['steps']} steps on {summary['cells']} cells in {summary['runtime_s']:.1f} s"
+    name = one_line(summary["scene"])
+    line = f"{name}: {summary['steps']} steps on {summary['cells']} cells in {summary['runtime_s']:.1f} s"
     if "fines_conservation_error" in summary:
         line += f"; fines conservation error {summary['fines_conservation_error']:.2e}"
     if "ghia_rms_u" in summary:

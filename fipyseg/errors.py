@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 
+def one_line(text: object) -> str:
+    """``text`` with every character that would break or hide a line (newlines, other controls) escaped."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
 class FipysegError(Exception):
     """Base class of the errors fipyseg reports to users without a traceback."""
 

@@ -20,7 +20,7 @@ import numpy as np
 from .core.observers import CheckpointObserver, ConservationObserver, Observer, ProgressObserver
 from .core.submodel import Submodel
 from .core.sweep import DEFAULT_TARGET_SWEEPS, SweepManager, TimeControl, read_checkpoint
-from .errors import RunInterruptedError, RunStoppedError, SceneError, TimeStepError
+from .errors import RunInterruptedError, RunStoppedError, SceneError, TimeStepError, one_line
 from .geometry import ColumnGeometry, HopperSectorGeometry, make_mesh
 from .outdir import check_target, new_stage, publish, remove_stage, resolve_target, staging_dir
 from .output import (
@@ -193,7 +193,7 @@ def build_run(
                 done = observers["outlet"].fraction_discharged
                 return done, scene.data["discharge"]["stop_fraction"], f"{done:.1%} discharged, t = {run.t:.3g} s"
 
-        observers["progress"] = ProgressObserver(t_end, label=scene.name, measure=measure)
+        observers["progress"] = ProgressObserver(t_end, label=one_line(scene.name), measure=measure)
     if discharge:
         observers.update(discharge_observers(scene, submodels, scene.mixture.omega0))
     manager = SweepManager(

@@ -32,7 +32,9 @@ def test_a_run_s_scene_toml_reruns_to_the_same_mesh_and_results_whatever_the_nam
     assert data["geometry"]["cells_high"] == 40
     summary = json.loads((first / "summary.json").read_text())
     assert summary["resolution"] == "coarse" and summary["scene"] == ODD_NAME
-    capsys.readouterr()
+    # the closing lines stay lines: the name's newline is printed escaped
+    closing = capsys.readouterr().out.splitlines()
+    assert closing[0].startswith(ODD_NAME.replace("\n", "\\n") + ": ") and len(closing) == 2
 
     # as written: without --resolution, and with the recorded one given again (not coarsened a second time)
     for name, extra in (("again", []), ("coarse", ["--resolution", "coarse"])):
