@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -389,8 +391,19 @@ def _calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _terminate_as_interrupt(signum: int, frame: Any) -> None:
+    """SIGTERM (a scheduler ending a job, ``kill``) is handled like Ctrl-C: a checkpoint kept, nothing half-written."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``fipyseg`` console script; returns the exit code."""
+    """Entry point of the ``fipyseg`` console script; returns the exit code.
+
+    Called as the console script (``argv`` None, in the main thread),
+    SIGTERM is handled like Ctrl-C.
+    """
+    if argv is None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     parser = _parser()
     args, extra = parser.parse_known_args(argv)
     if extra:  # reported by the command's own parser, which names the command's help

@@ -5,6 +5,10 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -419,3 +423,34 @@ def test_a_resumed_manager_takes_the_steps_of_the_uninterrupted_one(tmp_path):
         assert resumed.step == k
         resumed.run(2.0, outputs)
         assert resumed.stats.history == steps, k
+
+
+def _terminated_run(tmp_path, after_s: float, checkpoint_seconds: float) -> tuple[subprocess.CompletedProcess, Path]:
+    """``python -m fipyseg run`` of a coarse discharge, sent SIGTERM ``after_s`` seconds in."""
+    out = tmp_path / "funnel"
+    argv = [sys.executable, "-m", "fipyseg", "run", DISCHARGE, "--out", str(out), "--resolution", "coarse"]
+    argv += ["--no-progress", "--set", "output.fields=false"]
+    argv += ["--set", f"output.checkpoint_seconds={checkpoint_seconds}"]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(after_s)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=30)
+    return subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr), out
+
+
+def test_sigterm_before_the_first_checkpoint_leaves_nothing(tmp_path):
+    done, out = _terminated_run(tmp_path, after_s=3.0, checkpoint_seconds=60.0)
+    assert done.returncode == 130, done.stderr
+    assert done.stderr.strip().splitlines()[-1] == (
+        "fipyseg: interrupted before the first checkpoint; nothing resumable was kept"
+    )
+    assert "Traceback" not in done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no result, no staging folder
+
+
+@pytest.mark.slow
+def test_sigterm_after_a_checkpoint_keeps_the_resumable_state(tmp_path):
+    done, out = _terminated_run(tmp_path, after_s=6.0, checkpoint_seconds=0.5)
+    assert done.returncode == 130, done.stderr
+    assert "the resumable state" in done.stderr and "Traceback" not in done.stderr
+    assert not out.exists() and (staging_dir(out) / CHECKPOINT).is_file()

@@ -425,6 +425,22 @@ def build_mesh(geometry: Geometry, path: str | Path, *, element: str | None = No
     return path
 
 
+def _initialize_gmsh() -> None:
+    """Start a gmsh session, keeping this process's SIGTERM handler.
+
+    gmsh's initialisation resets SIGTERM to the default action at the C
+    level (the process would die without clean-up, leaving a staging
+    folder); the handler Python had is installed again.
+    """
+    import threading
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGTERM) if main_thread else None
+    gmsh.initialize(readConfigFiles=False, interruptible=False)
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _write_mesh(geometry: Geometry, element: str | None, target: Path) -> None:
     """Mesh `geometry` with gmsh in this process and write it to `target` (msh2)."""
     owns_session = not gmsh.isInitialized()
@@ -434,7 +450,7 @@ def _write_mesh(geometry: Geometry, element: str | None, target: Path) -> None:
         # the main thread (and gmsh's would kill the process without any
         # clean-up): a Ctrl-C is seen once gmsh returns, which
         # IN_PROCESS_CELLS keeps short.
-        gmsh.initialize(readConfigFiles=False, interruptible=False)
+        _initialize_gmsh()
         previous_model = None
     else:
         previous_model = gmsh.model.getCurrent()
