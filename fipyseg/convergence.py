@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .errors import SceneError
+from .outdir import write_text_atomic
 
 if TYPE_CHECKING:
     from .scene import Scene
@@ -375,13 +376,6 @@ def check_study_folder(out: str | Path, settings: Settings, overwrite: bool) -> 
     return study.check_study_folder(out, "convergence", settings.as_dict(), overwrite)
 
 
-def _write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file: never half-written."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
 # -- the study ------------------------------------------------------------------------------
 def convergence_study(
     settings: Settings,
@@ -437,7 +431,7 @@ def write_results(target: Path, settings: Settings, outcomes: list[RunOutcome]) 
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(columns)
     writer.writerows([_cell(row.get(c)) for c in columns] for row in rows)
-    _write_text(target / "convergence.csv", buf.getvalue())
+    write_text_atomic(target / "convergence.csv", buf.getvalue())
 
     result = analyse(levels, settings.vary, FORMAL_ORDER)
     level_entries = []
@@ -483,7 +477,7 @@ def write_results(target: Path, settings: Settings, outcomes: list[RunOutcome]) 
         **result,
         "figures_not_written": {k: v for k, v in figures.items() if v},
     }
-    _write_text(target / "convergence.json", json_text(data))
+    write_text_atomic(target / "convergence.json", json_text(data))
     return data
 
 

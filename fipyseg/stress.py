@@ -299,19 +299,15 @@ def stress_cases(resolution: str = "coarse") -> list[StressCase]:
             check="static_bed",
         ),
         # -- large fixed steps
-        StressCase(
-            "cfl_5_fixed_discharge",
-            "fixed steps at Courant 5 in a discharge, the level set in sub-steps",
-            DISCHARGE,
-            (*dis, "time.adaptive=false", f"time.dt={5 * dt1!r}", "domain.advection_substeps=16"),
-            cfl=5.0,
-        ),
-        StressCase(
-            "cfl_10_fixed_discharge",
-            "fixed steps at Courant 10 in a discharge, the level set in sub-steps",
-            DISCHARGE,
-            (*dis, "time.adaptive=false", f"time.dt={10 * dt1!r}", "domain.advection_substeps=32"),
-            cfl=10.0,
+        *(
+            StressCase(
+                f"cfl_{cfl}_fixed_discharge",
+                f"fixed steps at Courant {cfl} in a discharge, the level set in sub-steps",
+                DISCHARGE,
+                (*dis, "time.adaptive=false", f"time.dt={cfl * dt1!r}", f"domain.advection_substeps={substeps}"),
+                cfl=float(cfl),
+            )
+            for cfl, substeps in ((5, 16), (10, 32))
         ),
         StressCase(
             "cfl_5_fixed_discharge_no_substeps",

@@ -233,7 +233,7 @@ def start_study_folder(
     import json
     import shutil
 
-    from .outdir import write_marker
+    from .outdir import write_marker, write_text_atomic
 
     try:
         if not continuing and target.exists():
@@ -242,10 +242,7 @@ def start_study_folder(
             (target / group).mkdir(parents=True, exist_ok=True)
         if not continuing:
             write_marker(target, kind)
-            text = json.dumps({"settings": settings}, indent=2) + "\n"
-            tmp = target / f".{STUDY_FILE}.tmp"
-            tmp.write_text(text, encoding="utf-8")
-            os.replace(tmp, target / STUDY_FILE)
+            write_text_atomic(target / STUDY_FILE, json.dumps({"settings": settings}, indent=2) + "\n")
     except OSError as exc:
         raise SceneError("--out", f"cannot create {str(target)!r}: {exc.strerror or exc}") from None
 
