@@ -52,15 +52,23 @@ class FieldRegistry:
     def __post_init__(self) -> None:
         self._fields: dict[str, Any] = {}
         self._owner: dict[str, str] = {}
+        self._law: dict[str, Any] = {}
 
-    def provide(self, name: str, variable: Any, owner: str) -> Any:
-        """Register ``variable`` under ``name`` on behalf of submodel ``owner``."""
+    def provide(self, name: str, variable: Any, owner: str, law: Any = None) -> Any:
+        """Register ``variable`` under ``name`` on behalf of submodel ``owner``.
+
+        ``law`` optionally names the object that computes the field from others
+        (e.g. the blended density from ``phi``), for consumers that need more
+        than its cell values (:meth:`law`).
+        """
         if name not in FIELD_CONTRACT:
             raise KeyError(f"field {name!r} is not part of the field contract ({', '.join(FIELD_CONTRACT)})")
         if name in self._fields:
             raise KeyError(f"field {name!r} is provided twice: by {self._owner[name]!r} and {owner!r}")
         self._fields[name] = variable
         self._owner[name] = owner
+        if law is not None:
+            self._law[name] = law
         return variable
 
     def __getitem__(self, name: str) -> Any:
@@ -81,3 +89,7 @@ class FieldRegistry:
     def owner(self, name: str) -> str:
         """Name of the submodel that provides ``name``."""
         return self._owner[name]
+
+    def law(self, name: str) -> Any:
+        """The object that computes field ``name`` from others, or None when its provider gave none."""
+        return self._law.get(name)

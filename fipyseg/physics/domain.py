@@ -52,6 +52,21 @@ def check_density_pair(params: dict[str, Any], field: str) -> dict[str, Any]:
     return params
 
 
+#: |s| beyond which the profile 1 / (1 + exp(-s)) rounds to 0 or to within 3e-16 of 1
+PROFILE_LIMIT = 36.0
+
+
+def profile_coordinate(phi: np.ndarray) -> np.ndarray:
+    """``s = ln(phi / (1 - phi))`` (1) of the level set's profile ``phi = 1 / (1 + exp(-s))``, within +-36.
+
+    ``s`` is minus the signed distance to the interface over its width eps; phi
+    outside [0, 1] (round-off of the advection) is read as its bound.
+    """
+    phi = np.clip(np.asarray(phi, dtype=float), 0.0, 1.0)
+    with np.errstate(divide="ignore"):  # phi = 0 or 1 give -inf or +inf on purpose, clipped here
+        return np.clip(np.log(phi) - np.log1p(-phi), -PROFILE_LIMIT, PROFILE_LIMIT)
+
+
 class BlendedDensity:
     """The ``density`` field ``rho_a + (rho_g - rho_a) phi`` (kg/m^3) of a submodel that provides ``phi``.
 
@@ -80,8 +95,37 @@ class BlendedDensity:
     def provide(self, phi: fp.CellVariable, fields: FieldRegistry, owner: str) -> fp.CellVariable:
         """Create the ``density`` CellVariable from ``phi`` and register it on behalf of ``owner``."""
         self.variable = fp.CellVariable(mesh=phi.mesh, name="density", value=self.values(phi.value))
-        fields.provide("density", self.variable, owner)
+        fields.provide("density", self.variable, owner, law=self)
         return self.variable
+
+    def segment_means(self, phi0: np.ndarray, phi1: np.ndarray, weight0: np.ndarray) -> np.ndarray:
+        """Mean density (kg/m^3) along the lines between cells of indicator ``phi0`` and ``phi1``.
+
+        ``phi`` is taken to follow the level set's equilibrium profile
+        ``1 / (1 + exp(-s))`` with ``s`` linear along each line, so the mean of
+        ``phi`` is ``(softplus(s1) - softplus(s0)) / (s1 - s0)``. For a layer of
+        one width whose level lines are level (a bed at rest), ``rho_f g.(x1 -
+        x0)`` is then exactly the difference of one potential between the two
+        cells, which a pressure balances to round-off; the crossing-point
+        weighting ``weight0 rho0 + (1 - weight0) rho1`` is exact only for a
+        density that jumps at the face. Where both ends are saturated on
+        opposite sides (a jump sharper than the arithmetic resolves) that
+        weighting is kept, and ``phi`` outside [0, 1] (round-off of the
+        advection) is read as its bound.
+        """
+        phi0, phi1 = np.clip(phi0, 0.0, 1.0), np.clip(phi1, 0.0, 1.0)
+        s0, s1 = profile_coordinate(phi0), profile_coordinate(phi1)
+        ds = s1 - s0
+        small = np.abs(ds) < 1e-3
+        mid = 0.5 * (s0 + s1)
+        sig = 1.0 / (1.0 + np.exp(-mid))
+        # the mean of the logistic over a short interval: sigma(m) + sigma''(m) ds^2 / 24
+        near = sig + sig * (1.0 - sig) * (1.0 - 2.0 * sig) * ds**2 / 24.0
+        far = (np.logaddexp(0.0, s1) - np.logaddexp(0.0, s0)) / np.where(small, 1.0, ds)
+        mean_phi = np.where(small, near, far)
+        jump = (np.abs(s0) >= PROFILE_LIMIT) & (np.abs(s1) >= PROFILE_LIMIT) & (s0 * s1 < 0.0)
+        mean_phi = np.where(jump, weight0 * phi0 + (1.0 - weight0) * phi1, mean_phi)
+        return self.values(mean_phi)
 
     def update(self, phi: np.ndarray) -> None:
         """Recompute the field from the current ``phi``."""

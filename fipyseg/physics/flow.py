@@ -49,7 +49,12 @@ and ``a_N`` the normal distances of the two centres from the face line.
   least-squares face force (walls: the cell's own least-squares force
   extrapolated). It is exact for a uniform force on any mesh, zero for a
   fluid at rest however sharp its density jump, and conservative: an
-  oscillating pressure exerts no net force. (A purely least-squares
+  oscillating pressure exerts no net force. ``rho_f`` (``face_density``):
+  for the level set's blended density, the mean along the centre line of
+  the level set's profile, so that a level layering is the difference of
+  one potential and a pressure balances it to round-off; otherwise
+  weighted by where the centre line crosses the face (exact for a jump at
+  the face). (A purely least-squares
   reconstruction, exact and balanced too, is not conservative; on triangles
   the pressure oscillations that carry the Rhie-Chow flux then biased plane
   Poiseuille flow by 2-3 % at every resolution.) On orthogonal uniform meshes
@@ -139,6 +144,7 @@ from ..errors import SceneError
 from ..geometry.mesh import planar_cell_areas, planar_face_lengths
 from ..verification.reference import ghia_re100_u_centerline
 from . import mumps
+from .domain import PROFILE_LIMIT, profile_coordinate
 
 #: A set of boundary faces: a boundary name of the SiloMesh, a boolean array
 #: over all faces, or a callable ``(x_face, y_face) -> bool array`` (m).
@@ -588,6 +594,13 @@ class NavierStokes(Submodel, name="navier_stokes"):
         "convection": Param("central", str, choices=("central", "upwind"), doc="face value in u.grad u"),
         "linearization": Param("newton", str, choices=("newton", "picard"), doc="of u.grad u about the last sweep"),
         "face_viscosity": Param("harmonic", str, choices=("harmonic", "arithmetic"), doc="eta at faces"),
+        "face_density": Param(
+            "profile",
+            str,
+            choices=("profile", "crossing"),
+            doc="rho at faces in the gravity force: mean along the centre line of the level set's profile "
+            "(a density blended from phi), or weighted by where the centre line crosses the face",
+        ),
         "transpose_form": Param(
             "auto",
             str,
@@ -682,12 +695,14 @@ class NavierStokes(Submodel, name="navier_stokes"):
         self._old: dict[str, np.ndarray] = self.state()
         self._saved: dict[str, np.ndarray] = self.state()
         self.density_field = None
+        self.density_law = None
         self.viscosity_field = None
         self.phi_field = None
 
     def link(self) -> None:
         f = self.fields
         self.density_field = f["density"] if "density" in f else None
+        self.density_law = f.law("density") if "density" in f else None
         self.viscosity_field = f["viscosity"] if "viscosity" in f else None
         self.phi_field = f["phi"] if "phi" in f else None
 
@@ -924,6 +939,9 @@ class NavierStokes(Submodel, name="navier_stokes"):
 
         # force: interior faces + pressure faces (a wall carries its own normal force)
         self.force_ls = reconstruction(bp)
+        # the cell gradient of a scalar from its interior differences (exact for a linear field)
+        scaled_dif = (sp.diags(1.0 / self.dist_int) @ self.dif).tocsr()
+        self.scalar_grad = [(rx @ scaled_dif).tocsr() for rx in reconstruction(np.zeros(0, dtype=int))]
         recon = self.p["force_reconstruction"]
         self.gauss_green = recon == "gauss_green" or (recon == "auto" and not self.orthogonal)
         self.force_recon = self._balanced_gauss_green(self.force_ls) if self.gauss_green else self.force_ls
@@ -1046,6 +1064,32 @@ class NavierStokes(Submodel, name="navier_stokes"):
             else np.full(nc, self.p["viscosity"])
         )
         return rho, eta
+
+    def _gravity_face_density(self, rho: np.ndarray, rho_f: np.ndarray) -> np.ndarray:
+        """rho (kg/m^3) of the force rho g.(x_N - x_P) on the interior faces, then the pressure faces.
+
+        ``face_density = "profile"`` with a density blended from ``phi`` (the
+        level set's): the mean along the centre line of the level set's profile
+        (:meth:`~fipyseg.physics.domain.BlendedDensity.segment_means`); on a
+        pressure face from the cell to the face, the face's profile coordinate
+        extrapolated with the cell's least-squares gradient of it. A level
+        layering of one width is then balanced by a pressure to round-off.
+        Otherwise the crossing-point weighting ``rho_f`` and, on pressure faces,
+        the cell's density ``rho``.
+        """
+        cells_b = self.cb[self.bp]
+        law = self.density_law
+        if self.p["face_density"] != "profile" or law is None or self.phi_field is None:
+            return np.r_[rho_f, rho[cells_b]]
+        phi = np.asarray(self.phi_field.value, dtype=float)
+        interior = law.segment_means(phi[self.c0], phi[self.c1], self.path0)
+        coordinate = profile_coordinate(phi)
+        grad = [g_k @ coordinate for g_k in self.scalar_grad]
+        d_b = self.d_bnd[:, self.bp]
+        s_face = coordinate[cells_b] + grad[0][cells_b] * d_b[0] + grad[1][cells_b] * d_b[1]
+        phi_face = 1.0 / (1.0 + np.exp(-np.clip(s_face, -PROFILE_LIMIT, PROFILE_LIMIT)))
+        boundary = law.segment_means(phi[cells_b], phi_face, np.ones(cells_b.size))
+        return np.r_[interior, boundary]
 
     def _face_viscosity(self, eta: np.ndarray) -> np.ndarray:
         e0, e1 = eta[self.c0], eta[self.c1]
@@ -1236,6 +1280,7 @@ class NavierStokes(Submodel, name="navier_stokes"):
         n_i, n_b = self.normal[:, fi], self.normal[:, fb]
         g = np.array([0.0, -self.p["gravity"]])
         rho_f = self.path0 * rho[self.c0] + (1.0 - self.path0) * rho[self.c1]
+        rho_force = self._gravity_face_density(rho, rho_f)
         eta_f = self._face_viscosity(eta)
         friction = self.wall_friction()
         total = self.cell_sum  # sum over the faces of a cell of the outward flux (cells x faces)
@@ -1245,7 +1290,6 @@ class NavierStokes(Submodel, name="navier_stokes"):
             dt_op, dt_const, ur_face, ur_const = self._face_derivatives(eta, friction)
 
         # --- grad p - rho g, face by face: f = -G p + b (per volume) -----------------------
-        rho_force = np.r_[rho_f, rho[self.cb[bp]]]
         const = (rho_force * (g @ self.d_force) - np.r_[np.zeros(fi.size), self.p_bnd[fb[bp]]]) / self.dist_force
         grad_p = self.grad_p  # G_k, (cells x cells)
         body = [rx @ const for rx in self.force_recon]  # b_k (N/m^3)

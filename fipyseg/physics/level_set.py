@@ -35,7 +35,11 @@ included):
 - re-initialisation: every ``reinit_every`` physical steps,
   ``reinit_steps`` implicit pseudo-time steps of length
   ``reinit_dtau_factor * h_min`` (pseudo-time in m: the compressive
-  "velocity" is 1). The compressive flux is the two-point flux
+  "velocity" is 1), skipped while the Courant numbers summed since the
+  last one stay below ``reinit_min_motion`` (nothing has moved: the
+  re-initialisation would only act on the discrete profile's own error,
+  about 1e-2 in phi on triangles, and set a bed at rest in motion). The
+  compressive flux is the two-point flux
   ``|n_hat . n_f| A phi_from (1 - phi_to)`` from the cell n_hat points away
   from to the one it points to (monotone, vanishes at phi = 0 and 1); n_hat
   is frozen at the start of each re-initialisation (Olsson, Kreiss & Zahedi
@@ -196,6 +200,13 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         ),
         "reinit_steps": Param(2, int, 0, 1000, doc="pseudo-time steps per re-initialisation"),
         "reinit_every": Param(10, int, 1, 100000, doc="re-initialise every this many physical steps"),
+        "reinit_min_motion": Param(
+            1e-8,
+            float,
+            0.0,
+            1.0,
+            doc="skip a due re-initialisation while the Courant numbers summed since the last stay below this",
+        ),
         "linear_solver": LINEAR_SOLVER_PARAM,
         "reinit_dtau_factor": Param(
             0.5, float, 0.0, 100.0, open_low=True, doc="pseudo-time step = factor * smallest cell size (m)"
@@ -322,6 +333,12 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self.limiter_mean = 1.0
         self.newton_iterations_max = 0  # most Newton iterations a re-initialisation pseudo-step took
         self.last_substeps = 1  # advection sub-steps of the last sweep
+        # Courant numbers summed over the accepted steps since the last re-initialisation (a measure, in
+        # cells, of how far advection has moved the profile), and this step's
+        self.motion = 0.0
+        self._step_motion = 0.0
+        self._step_reinit = False
+        self.reinit_skipped = 0  # due re-initialisations skipped because nothing had moved
         self.phi_min_run = float(self.phi_initial.min())  # extremes over every accepted step
         self.phi_max_run = float(self.phi_initial.max())
 
@@ -528,8 +545,14 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         for _ in range(n):
             new = self.advect(new, dt / n, 1.0 / n)
         self.last_substeps = n
+        self._step_motion = dt * self._courant_rate()
+        self._step_reinit = False
         if (self.steps + 1) % self.p["reinit_every"] == 0:
-            new = self.reinitialise(new, self.p["reinit_steps"], dt)
+            # re-initialisation repairs what advection did to the profile; with nothing moved it would
+            # only act on the profile's own discretisation error and move a bed at rest
+            if self.motion + self._step_motion >= self.p["reinit_min_motion"]:
+                new = self.reinitialise(new, self.p["reinit_steps"], dt)
+                self._step_reinit = True
         self.phi.setValue(new)
         self.phase_flux.setValue(self._step_flux)
         self._sync_density()
@@ -550,6 +573,12 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
         self.outflow += self._step_out
         self.inflow += self._step_in
         self.steps += 1
+        if self._step_reinit:
+            self.motion = 0.0
+        else:
+            self.motion += self._step_motion
+            if self.steps % self.p["reinit_every"] == 0:
+                self.reinit_skipped += 1
         phi = np.asarray(self.phi.value)
         self.phi_min_run = min(self.phi_min_run, float(phi.min()))
         self.phi_max_run = max(self.phi_max_run, float(phi.max()))
@@ -601,6 +630,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
             "phi_max_run": self.phi_max_run,
             "fct_limiter_mean": self.limiter_mean,
             "reinit_newton_iterations_max": self.newton_iterations_max,
+            "reinit_skipped": self.reinit_skipped,
         }
 
     def state(self) -> dict[str, np.ndarray]:
@@ -615,6 +645,8 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
                     self.phi_min_run,
                     self.phi_max_run,
                     float(self.newton_iterations_max),
+                    self.motion,
+                    float(self.reinit_skipped),
                 ]
             ),
         }
@@ -629,5 +661,7 @@ class ConservativeLevelSet(Submodel, name="conservative_level_set"):
             self.phi_min_run, self.phi_max_run = ledger[4:6]
         if len(ledger) >= 7:  # ... nor the most Newton iterations so far
             self.newton_iterations_max = int(ledger[6])
+        if len(ledger) >= 9:  # ... nor the motion since the last re-initialisation
+            self.motion, self.reinit_skipped = ledger[7], int(ledger[8])
         self.phase_flux.setValue(0.0)
         self._sync_density()

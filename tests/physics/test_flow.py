@@ -28,6 +28,7 @@ from fipyseg.geometry import (
     make_mesh,
     preset_geometry,
 )
+from fipyseg.physics.domain import BlendedDensity
 from fipyseg.physics.flow import (
     NavierStokes,
     PressureBC,
@@ -38,6 +39,7 @@ from fipyseg.physics.flow import (
     ghia_re100_u_at,
     nested_dissection,
 )
+from fipyseg.physics.level_set import ConservativeLevelSet
 from fipyseg.physics.mixture import Mixture
 from fipyseg.verification import two_layer_poiseuille
 
@@ -275,6 +277,79 @@ def test_sharp_column_stays_at_rest_over_many_steps(tmp_path, stabilisation):
         ns.sweep(0.1)
         ns.sweep(0.1)
     assert np.abs(ns.velocity.value).max() < 1e-10  # measured 2.5e-13 (RC), 1.6e-13 (BP)
+
+
+class _Viscosity(Submodel):
+    """A fixed viscosity field from phi (unregistered: a test helper only)."""
+
+    provides = ("viscosity",)
+
+    def __init__(self, granular: float, air: float) -> None:
+        super().__init__()
+        self.granular, self.air = granular, air
+
+    def setup(self, mesh, fields, context) -> None:
+        super().setup(mesh, fields, context)
+        self.viscosity = fields.provide("viscosity", fp.CellVariable(mesh=mesh.mesh, value=self.air), "test")
+
+    def link(self) -> None:
+        phi = np.asarray(self.fields["phi"].value)
+        self.viscosity.setValue(self.air + (self.granular - self.air) * phi)
+
+
+def closed_bed(silo: SiloMesh, face_density: str, **level_set: float) -> tuple[SweepManager, NavierStokes, object]:
+    """A closed funnel silo filled to 60 mm, the level set's density, at rest (a manager of 0.05 s steps)."""
+    ls = ConservativeLevelSet(fill_height=0.06, granular_density=1450.0, air_density=1.2, **level_set)
+    ns = NavierStokes(gravity=G, outlet_mode="closed", slip_length=0.002, face_density=face_density)
+    manager = SweepManager(silo, [ls, _Viscosity(1e5, 1e-3), ns], TimeControl(dt=0.05, adaptive=False))
+    return manager, ns, ls
+
+
+@pytest.mark.parametrize("face_density", ["profile", "crossing"])
+def test_level_layering_of_the_level_set_stays_at_rest_on_triangles(tmp_path, face_density):
+    # with the mean density of the level set's profile along the centre lines, a level tanh layering on
+    # triangles is balanced by a pressure to round-off, and phi does not change (the re-initialisations
+    # are skipped). The crossing-point weighting of the cells' densities is exact only for a jump at a
+    # face: the bed moves
+    silo = make_mesh(preset_geometry("short-funnel", "coarse"), tmp_path / "funnel")
+    manager, ns, ls = closed_bed(silo, face_density, interface_width=0.003)
+    phi0 = np.array(ls.phi.value)
+    manager.run(1.0)
+    speed = np.hypot(*np.asarray(ns.velocity.value))
+    if face_density == "profile":
+        assert speed.max() < 1e-15
+        assert np.array_equal(np.asarray(ls.phi.value), phi0)
+        assert ls.reinit_skipped == 2 and ls.motion < 1e-8
+    else:
+        assert speed[phi0 > 0.5].max() > 1e-9
+
+
+def test_bed_with_a_width_per_cell_is_not_a_level_layering(tmp_path):
+    # eps per cell (the default) makes the initial density no function of height on an unstructured
+    # mesh: no pressure balances it and the diffuse model's bed moves (docs/verification.rst, the
+    # stress suite's static bed)
+    silo = make_mesh(preset_geometry("short-funnel", "coarse"), tmp_path / "funnel")
+    manager, ns, _ = closed_bed(silo, "profile")
+    manager.run(0.05)
+    assert np.hypot(*np.asarray(ns.velocity.value)).max() > 1e-9
+
+
+def test_profile_face_density_is_the_mean_of_the_profile():
+    from scipy.integrate import quad
+
+    law = BlendedDensity(1450.0, 1.2)
+    s0, s1 = np.array([-3.0, 0.5, 2.0, 1.0, 40.0, -40.0]), np.array([1.0, 0.5 + 1e-5, -2.5, 1.0 + 2e-3, -40.0, 20.0])
+    phi0, phi1 = 1.0 / (1.0 + np.exp(-s0)), 1.0 / (1.0 + np.exp(-s1))
+    mean = law.segment_means(phi0, phi1, np.full(s0.size, 0.25))
+    for k in range(4):  # the mean of the logistic over [s0, s1], by quadrature
+        integral, _ = quad(lambda t: 1.0 / (1.0 + np.exp(-t)), s0[k], s1[k], epsabs=0.0, epsrel=1e-13)
+        assert mean[k] == pytest.approx(law.values(integral / (s1[k] - s0[k])), rel=1e-12)
+    # both ends saturated on opposite sides: the jump is placed where the centre line crosses the face
+    assert mean[4] == law.values(0.25)
+    # beyond the limit a coordinate is read as -36; near phi = 1 it is known from phi only to
+    # eps / (1 - phi) (here 5e-8 at s = 20), hence the wider tolerance
+    integral, _ = quad(lambda t: 1.0 / (1.0 + np.exp(-t)), -36.0, 20.0, epsabs=0.0, epsrel=1e-13)
+    assert mean[5] == pytest.approx(law.values(integral / 56.0), rel=1e-8)
 
 
 # -- 5. axisymmetric Poiseuille ---------------------------------------------------------
