@@ -80,6 +80,10 @@ COLUMN_HEIGHT = 0.05  # m
 #: a fixed step of 0.0225 s gave a largest Courant number of 3.65 on the coarse mesh
 #: (cell size 6 mm); the step scales with the cell size
 DISCHARGE_DT_CFL1 = {"coarse": 0.0225 / 3.65, "default": 0.5 * 0.0225 / 3.65}
+#: round-off of a bed at rest: its largest speed (m/s; 1e-12 is some 1e4 machine epsilons of
+#: sqrt(g H) ~ 1 m/s) and its largest change of omega (-)
+REST_SPEED = 1e-12
+REST_OMEGA = 1e-12
 #: a fixed-step case's largest Courant number must be within this factor of its nominal one
 CFL_BAND = (0.7, 1.5)
 
@@ -239,8 +243,13 @@ def stress_cases(resolution: str = "coarse") -> list[StressCase]:
             "size_ratio_1.01",
             "d_c/d_f = 1.01: near-monodisperse, percolation ~1 % of the paper's",
             DISCHARGE,
-            (*SHORT, K_FIXED, f"mixture.d_fine={d_coarse / 1.01!r}", f"mixture.d_coarse={d_coarse!r}",
-             "discharge.stop_fraction=0.3"),
+            (
+                *SHORT,
+                K_FIXED,
+                f"mixture.d_fine={d_coarse / 1.01!r}",
+                f"mixture.d_coarse={d_coarse!r}",
+                "discharge.stop_fraction=0.3",
+            ),
             check="flat_outlet",
             slow=True,
         ),
@@ -268,9 +277,7 @@ def stress_cases(resolution: str = "coarse") -> list[StressCase]:
             check="gray_thornton",
         ),
         # -- the percolation coefficient
-        StressCase(
-            "k_times_20", "K x 20 (K = -78.4) in a discharge", DISCHARGE, K_TIMES_20
-        ),
+        StressCase("k_times_20", "K x 20 (K = -78.4) in a discharge", DISCHARGE, K_TIMES_20),
         StressCase(
             "inverse_law_omega_to_0",
             "K = a + b/omega at omega0 = 0.01: K grows like 1/omega as omega -> 0 (floor 1e-3)",
@@ -295,7 +302,15 @@ def stress_cases(resolution: str = "coarse") -> list[StressCase]:
             "static_bed",
             "outlet closed for 0.5 s: theta -> theta_min, exp(theta*/theta) at the cap eta_max everywhere",
             DISCHARGE,
-            (K_FIXED, "discharge.map_fractions=[0.0]", "flow.outlet_mode=closed", "time.t_end=0.5"),
+            (
+                K_FIXED,
+                "discharge.map_fractions=[0.0]",
+                "flow.outlet_mode=closed",
+                "time.t_end=0.5",
+                # eps in metres: a density that is a function of height (with eps per cell it is not, and the
+                # diffuse model's bed then moves: docs/verification.rst)
+                "domain.interface_width=0.003",
+            ),
             check="static_bed",
         ),
         # -- large fixed steps
@@ -468,33 +483,22 @@ def _check_flat_outlet(case: StressCase, summary: Data, scene: Data, folder: Pat
 
 
 def _check_static_bed(case: StressCase, summary: Data, scene: Data, folder: Path) -> tuple[bool, str]:
-    """Outlet closed: at rest and unsegregated.
+    """Outlet closed: at rest and unsegregated to round-off.
 
-    The speed in the granular region must stay below the flow solver's
-    velocity scale ``flow.velocity_scale`` (m/s: the speed its residual
-    resolves); omega may change only by what that residual motion can
-    segregate, ``omega0 (1 - omega0) q t / h`` with ``q`` the percolation
-    speed at the shear rate (residual speed) / h, ``t`` the run's duration and
-    ``h`` the smallest cell (outlet) size; nothing may leave through the outlet.
+    The largest speed in the granular region must stay below
+    :data:`REST_SPEED` (m/s), omega within :data:`REST_OMEGA` of omega0
+    everywhere, and nothing may leave through the outlet.
     """
     speed = summary.get("speed_max_m_s")
-    scale = float(scene["flow"]["velocity_scale"])
     omega0 = float(scene["mixture"]["omega0"])
-    geo, mix = scene["geometry"], scene["mixture"]
-    h = float(geo["cell_size"]) * float(geo["outlet_refinement"])
-    k = abs(float(scene["segregation"]["k_law_params"].get("value", 3.92)))
-    t = float(summary.get("t_end_s", 0.0))
-    shear = (speed or 0.0) / h
-    q = k * float(mix["d_coarse"]) * (1.0 - float(mix["d_fine"]) / float(mix["d_coarse"])) * shear
-    bound = omega0 * (1.0 - omega0) * q * t / h
-    lo, hi = summary.get("omega_min"), summary.get("omega_max")
+    lo, hi = summary.get("omega_min_all"), summary.get("omega_max_all")
     change = max(abs(lo - omega0), abs(hi - omega0)) if lo is not None and hi is not None else math.inf
     samples = (summary.get("outlet") or {}).get("samples", 0)
-    ok = speed is not None and speed <= scale and change <= bound and samples == 0
+    ok = speed is not None and speed <= REST_SPEED and change <= REST_OMEGA and samples == 0
     speed_text = "--" if speed is None else f"{speed:.2g}"
     text = (
-        f"at rest: speed {speed_text} m/s (<= {scale:g}); |omega - omega0| {change:.2g} "
-        f"(<= {bound:.2g} from that speed); {samples} outlet samples"
+        f"at rest: speed {speed_text} m/s (<= {REST_SPEED:g}); |omega - omega0| {change:.2g} "
+        f"(<= {REST_OMEGA:g}); {samples} outlet samples"
     )
     return ok, text
 
@@ -541,10 +545,13 @@ def _check_gray_thornton(case: StressCase, summary: Data, scene: Data, folder: P
         lo, hi = zc - 0.5 * h, zc + 0.5 * h
         cut = min(max(omega0 * height, lo), hi)  # the profile is constant on each side of the step
         pieces = [(a, b) for a, b in ((lo, cut), (cut, hi)) if b > a]
-        exact[i] = sum(
-            (b - a) * float(gray_thornton_profile(np.array([0.5 * (a + b)]), t, height, q, omega0)[0])
-            for a, b in pieces
-        ) / h
+        exact[i] = (
+            sum(
+                (b - a) * float(gray_thornton_profile(np.array([0.5 * (a + b)]), t, height, q, omega0)[0])
+                for a, b in pieces
+            )
+            / h
+        )
     err = float(np.max(np.abs(np.asarray(w) - exact)))
     ok = err <= 1e-6
     return ok, f"Gray-Thornton at t = {t / t_seg:.2g} H/q: max |omega - exact cell average| {err:.2g} (<= 1e-6)"
@@ -609,8 +616,10 @@ def evaluate(
         if case.expect == "stopped":
             kept = summary is not None and summary.get("status") == "stopped"
             met = case.message in message and kept
-            why = "" if met else (
-                f"the stop message does not hold {case.message!r}" if kept else "what it computed was not kept"
+            why = (
+                ""
+                if met
+                else (f"the stop message does not hold {case.message!r}" if kept else "what it computed was not kept")
             )
         else:
             met, why = False, f"expected {case.expect}, stopped"
@@ -696,8 +705,10 @@ def main(args: argparse.Namespace) -> int:
     failed = [r for r in results if not r.met]
     for r in results:
         print(f"{r.case.name}: {r.outcome}{'' if r.met else ' -- NOT MET: ' + r.why}")
-    print(f"{len(results) - len(failed)} of {len(results)} cases met their expectation; results in "
-          f"{Path(args.out) / FILES[0]}, {FILES[1]}, {FILES[2]}")
+    print(
+        f"{len(results) - len(failed)} of {len(results)} cases met their expectation; results in "
+        f"{Path(args.out) / FILES[0]}, {FILES[1]}, {FILES[2]}"
+    )
     return 1 if failed else 0
 
 

@@ -250,10 +250,11 @@ def test_axisymmetric_funnel_flow_outlet_runs_coarse_first_and_fines_last(tmp_pa
     # MODEL.md §6, finding 1, in the cylindrical silo of the experiments: the fines percolate out of
     # the crater's flowing surface layer into the resting bed below it and gather above the hopper
     # wall, so the surface material that feeds the outlet is coarse; the trapped fines leave last.
-    # measured (497 cells, 20236 steps to 95 %, 193 s, t = 73.8 s): 1.21 0.91 0.81 0.70 0.63 0.59
-    # 0.57 0.56 0.52 0.59 0.65 0.72 0.73 0.51 0.89 2.14 2.37; stagnant share 0.757 (planar 0.177).
     # The first sample still holds the material first above the outlet; its excess shrinks with
-    # the mesh (1.08 default, 1.02 fine)
+    # the mesh. The last samples (89 and 94 % discharged) hold the trapped fines; which of the two
+    # holds more depends on details of the discretisation (the gravity force's face density moves
+    # the 16th sample between 1.4 and 2.1 on this coarse mesh), so the last one is asserted and
+    # both against the coarse middle
     out, s = _run(tmp_path_factory, "short-funnel-r4.3-w0.20", "geometry.axisymmetric=true", "output.fields=false")
     assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
     assert s["solids_conservation_error"] < 1e-10 and s["fines_conservation_error"] < 1e-10
@@ -267,7 +268,7 @@ def test_axisymmetric_funnel_flow_outlet_runs_coarse_first_and_fines_last(tmp_pa
     assert len(y) == 17
     assert y[0] < 1.3 and max(y[1:13]) < 0.95  # coarse from the second sample to 72 % discharged
     assert min(y) < 0.6
-    assert min(y[-2:]) > 1.5  # the fines come out at the end
+    assert y[-1] > 1.5 and min(y[-2:]) > max(y[1:13]) + 0.3  # the fines come out at the end
     # the fines above the hopper wall at 25 % (measured: 1.28 on the inclined walls; 1.13 on all
     # walls, diluted by the resting material on the cylinder's wall)
     assert s["hopper_wall_fines_ratio_25"] > 1.15
