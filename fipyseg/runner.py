@@ -34,7 +34,7 @@ from .output import (
 )
 from .physics import ConservativeLevelSet, DiffusionModel, FinesTransport, KLaw, LidDrivenCavity, PercolationModel
 from .physics.flow import cavity_centerlines, ghia_re100_rms
-from .scene import Scene, dump_toml, is_discharge, load_scene
+from .scene import SECTION_ROLES, Scene, dump_toml, is_discharge, load_scene
 from .silo import discharge_observers, discharge_results, discharge_time_estimate
 from .verification import gray_thornton_profile
 from .verification.level_set_cases import PERIODIC_FLOW_KINDS, level_set_results
@@ -64,7 +64,7 @@ def build_segregation(scene: Scene) -> FinesTransport | None:
         mixture=mixture, k_law=k_law, **seg.pop("percolation_params")
     )
     diffusion = DiffusionModel.lookup(seg.pop("diffusion"))(mixture=mixture, **seg.pop("diffusion_params"))
-    model = Submodel.lookup(seg.pop("model"))
+    model = SECTION_ROLES["segregation"].lookup(seg.pop("model"))
     return model(percolation=percolation, diffusion=diffusion, **seg)
 
 
@@ -79,7 +79,7 @@ def build_submodels(scene: Scene) -> list[Submodel]:
             continue
         if section == "energy":  # linearised with the rheology's d(eta)/d(theta)
             sec["rheology"] = rheology
-        sm = Submodel.lookup(name)(**sec)
+        sm = SECTION_ROLES[section].lookup(name)(**sec)
         if section == "rheology":
             rheology = sm
         out.append(sm)

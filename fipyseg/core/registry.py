@@ -110,6 +110,9 @@ class Registered:
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
     params: ClassVar[dict[str, Param]] = {}
+    #: the role of an abstract subclass of the base (e.g. ``"rheology"``): lookups through it see
+    #: only its own subclasses, and its messages name the role
+    role: ClassVar[str] = ""
     _registry: ClassVar[dict[str, type]]
     _kind: ClassVar[str]
 
@@ -126,17 +129,27 @@ class Registered:
 
     @classmethod
     def registered(cls) -> dict[str, type]:
-        """All registered entries of this base, by name (a copy)."""
-        return dict(cls._registry)
+        """The registered entries that are subclasses of ``cls`` (all of the base's for the base), by name."""
+        return {n: c for n, c in cls._registry.items() if issubclass(c, cls)}
+
+    @classmethod
+    def kind_name(cls) -> str:
+        """What an entry of ``cls`` is called in messages: its role, else the base's kind."""
+        return cls.role or cls._kind
 
     @classmethod
     def lookup(cls, name: str, field: str = "") -> type:
-        """The registered class called ``name``; :class:`SceneError` if unknown."""
-        try:
-            return cls._registry[name]
-        except KeyError:
-            allowed = ", ".join(sorted(cls._registry)) or "(none registered)"
-            raise SceneError(field or cls._kind, f"unknown {cls._kind} {name!r} (allowed: {allowed})") from None
+        """The registered subclass of ``cls`` called ``name``; :class:`SceneError` if there is none.
+
+        Through a role's class (e.g. ``Rheology``) only that role's entries are
+        found, and the message lists them.
+        """
+        entries = cls.registered()
+        if name in entries:
+            return entries[name]
+        kind = cls.kind_name()
+        allowed = ", ".join(sorted(entries)) or "(none registered)"
+        raise SceneError(field or kind, f"unknown {kind} {name!r} (allowed: {allowed})")
 
     @classmethod
     def all_params(cls) -> dict[str, Param]:

@@ -11,9 +11,15 @@ A submodel declares the fields it ``requires`` and ``provides`` (names of
     advance(dt)         the step is accepted
     rollback()          or: the step is rejected; restore the old state
 
-Subclass with a ``name`` to register a new submodel::
+Every submodel has one role, the abstract class it derives from: a
+:class:`DomainModel` (the granular indicator ``phi``), a :class:`FlowModel`
+(the velocity), a :class:`~fipyseg.physics.rheology.Rheology` (the
+viscosity), an :class:`EnergyModel` (the granular temperature) or a
+:class:`TransportModel` (the fines). A scene's slot for a role accepts only
+that role's names. Subclass a role's class with a ``name`` to register a new
+submodel::
 
-    class MyFlow(Submodel, name="my_flow"):
+    class MyFlow(FlowModel, name="my_flow"):
         provides = ("velocity", "face_velocity", "shear_rate")
 """
 
@@ -134,3 +140,27 @@ class Submodel(Registered, kind="submodel"):
 
         Raises ``ValueError`` (or ``KeyError``) for arrays it cannot use.
         """
+
+
+class DomainModel(Submodel):
+    """Role: where the granular material is, the indicator ``phi`` (scene section ``domain``)."""
+
+    role = "domain model"
+
+
+class FlowModel(Submodel):
+    """Role: the bulk velocity and its face fluxes (scene section ``flow``)."""
+
+    role = "flow model"
+
+
+class EnergyModel(Submodel):
+    """Role: the granular temperature ``theta`` (scene section ``energy``)."""
+
+    role = "energy model"
+
+
+class TransportModel(Submodel):
+    """Role: the fines' mass fraction ``omega`` (scene key ``segregation.model``)."""
+
+    role = "transport model"

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..core.fields import FieldRegistry
 from ..core.registry import Param
-from ..core.submodel import Submodel
+from ..core.submodel import DomainModel
 from ..errors import SceneError
 
 #: Parameters of the blended density, shared by every submodel that provides ``phi``.
@@ -133,7 +133,7 @@ class BlendedDensity:
             self.variable.setValue(self.values(phi))
 
 
-class FixedDomain(Submodel, name="fixed_domain"):
+class FixedDomain(DomainModel, name="fixed_domain"):
     """phi = 1 below ``fill_height`` (m; default: everywhere), 0 above; constant in time.
 
     With ``granular_density`` and ``air_density`` (kg/m^3) it also provides

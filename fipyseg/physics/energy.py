@@ -89,7 +89,7 @@ import numpy as np
 
 from ..core.fields import FieldRegistry
 from ..core.registry import Param
-from ..core.submodel import Submodel
+from ..core.submodel import EnergyModel
 from ..errors import SceneError
 from ..geometry.mesh import face_cells
 from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
@@ -124,7 +124,7 @@ def sqrt_chord_mean(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.divide(num, den, out=np.zeros_like(num), where=den > 0.0)
 
 
-class GranularEnergy(Submodel, name="granular_energy"):
+class GranularEnergy(EnergyModel, name="granular_energy"):
     """The granular temperature ``theta`` (m^2/s^2) from eq. (6), in the granular region only.
 
     Parameters

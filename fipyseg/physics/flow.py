@@ -139,7 +139,7 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from ..core.fields import FieldRegistry
 from ..core.registry import Param
-from ..core.submodel import Submodel
+from ..core.submodel import FlowModel
 from ..errors import SceneError
 from ..geometry.mesh import planar_cell_areas, planar_face_lengths
 from ..verification.reference import ghia_re100_u_centerline
@@ -537,7 +537,7 @@ class SystemPattern:
         return a
 
 
-class NavierStokes(Submodel, name="navier_stokes"):
+class NavierStokes(FlowModel, name="navier_stokes"):
     """Coupled velocity-pressure solver of eqs. (1)-(2) with variable rho and eta.
 
     Parameters

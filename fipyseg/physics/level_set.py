@@ -97,7 +97,7 @@ import numpy as np
 
 from ..core.fields import FieldRegistry
 from ..core.registry import Param
-from ..core.submodel import Submodel, fraction_bounds_problem
+from ..core.submodel import DomainModel, fraction_bounds_problem
 from ..geometry.mesh import face_cells, face_gradient_operator, gauss_gradient_operator
 from .domain import DENSITY_PARAMS, BlendedDensity, check_density_pair
 from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
@@ -153,7 +153,7 @@ def cell_sizes(mesh: fp.meshes.mesh.Mesh) -> np.ndarray:
     return per.sum(axis=0) / (~mask).sum(axis=0)
 
 
-class ConservativeLevelSet(Submodel, name="conservative_level_set"):
+class ConservativeLevelSet(DomainModel, name="conservative_level_set"):
     """Moving free surface: conservative level set with FCT advection and re-initialisation.
 
     The initial interface is ``initial_shape``: ``"flat"`` (phi = 1 below

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..core.fields import FieldRegistry
 from ..core.registry import Param
-from ..core.submodel import Submodel
+from ..core.submodel import FlowModel
 from ..errors import SceneError
 
 
@@ -74,7 +74,7 @@ def cell_velocity_from_fluxes(mesh: fp.meshes.mesh.Mesh, flux: np.ndarray, axisy
     return u / vol
 
 
-class PrescribedFlow(Submodel, name="prescribed_flow"):
+class PrescribedFlow(FlowModel, name="prescribed_flow"):
     """A bulk velocity given analytically or from a file.
 
     ``kind``:

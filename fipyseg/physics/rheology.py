@@ -57,6 +57,7 @@ class Rheology(Submodel):
         See :attr:`params` (``air_viscosity`` in Pa s, ``relaxation``, ``tolerance``).
     """
 
+    role = "rheology"
     provides = ("viscosity",)
     nonlinear = True
     params = {

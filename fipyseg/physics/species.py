@@ -70,7 +70,7 @@ import numpy as np
 
 from ..core.fields import FieldRegistry
 from ..core.registry import Param
-from ..core.submodel import Submodel, fraction_bounds_problem
+from ..core.submodel import TransportModel, fraction_bounds_problem
 from ..errors import SceneError
 from ..geometry.mesh import face_cells, gauss_gradient_operator
 from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
@@ -135,7 +135,7 @@ def check_bands(field: str, value: Any) -> list[float] | None:
     return [float(v) for v in value]
 
 
-class FinesTransport(Submodel, name="fines_transport"):
+class FinesTransport(TransportModel, name="fines_transport"):
     """Transport of the fines mass fraction ``omega`` with percolation.
 
     Parameters
