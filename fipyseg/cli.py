@@ -14,6 +14,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from . import plugins
 from .errors import FipysegError, RunInterruptedError, SceneError, one_line
 
 EXIT_USAGE = 2
@@ -49,6 +50,7 @@ def _parser() -> _Parser:
     s.add_argument("scene", nargs="?", metavar="SCENE", help="a preset name or FILE.toml whose values to show")
     _resolution_option(s, "the resolution to resolve SCENE at")
     _set_option(s, "override a value of SCENE before it is shown, e.g. mixture.omega0=0.3")
+    plugins.add_option(s)
     m = sub.add_parser(
         "mesh",
         help="write the mesh of a geometry or scene (.msh) and a picture of it (.png)",
@@ -72,6 +74,7 @@ def _parser() -> _Parser:
     r.add_argument("--resume", type=Path, metavar="DIR", help="continue the interrupted run into DIR")
     _resolution_option(r, "cell size x2, x1 or x0.5 of the scene's geometry")
     _set_option(r, "override a scene value by its dotted path, e.g. mixture.omega0=0.3")
+    plugins.add_option(r)
     r.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out directory")
     r.add_argument(
         "--no-progress",
@@ -170,6 +173,7 @@ def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
         "--fit-unconverged", action="store_true", help="fit K(omega0) through every case, not only converged ones"
     )
     k.add_argument("--no-progress", action="store_true", help="no progress bars or lines")
+    plugins.add_option(k)
 
 
 def _scenes(args: argparse.Namespace) -> int:
@@ -177,15 +181,16 @@ def _scenes(args: argparse.Namespace) -> int:
     from .scene import MESH_ONLY_PRESETS, SCENE_PRESETS, dump_toml, load_scene
 
     if args.scene is not None:
-        scene = load_scene(args.scene, args.assignments, args.resolution)
+        assignments = [*plugins.command_line_assignments(args.plugins), *args.assignments]
+        scene = load_scene(args.scene, assignments, args.resolution)
         header = (
             f"the scene {args.scene} with every default resolved (resolution {scene.resolution});\n"
             "run it with: fipyseg run FILE.toml --out DIR"
         )
         print(dump_toml(scene.data, header=header), end="")
         return 0
-    if args.assignments or args.resolution is not None:
-        raise SceneError("scenes", "--set and --resolution need a SCENE whose values to show")
+    if args.assignments or args.plugins or args.resolution is not None:
+        raise SceneError("scenes", "--set, --plugin and --resolution need a SCENE whose values to show")
 
     print("runnable scenes (fipyseg run NAME --out DIR):")
     for name, data in SCENE_PRESETS.items():
@@ -253,7 +258,7 @@ def _run(args: argparse.Namespace) -> int:
 
     progress = not args.no_progress  # a bar on a terminal, otherwise a line every few seconds
     if args.resume is not None:
-        if args.scene or args.out or args.assignments or args.resolution is not None:
+        if args.scene or args.out or args.assignments or args.plugins or args.resolution is not None:
             raise SceneError("--resume", "takes only the run folder (the scene is the one the run started with)")
         out = args.resume
         summary = resume_scene(out, progress=progress)
@@ -261,7 +266,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.scene is None or args.out is None:
             raise SceneError("run", "needs a scene (preset or FILE.toml) and --out DIR, or --resume DIR")
         out = args.out
-        scene = load_scene(args.scene, args.assignments, args.resolution)
+        assignments = [*plugins.command_line_assignments(args.plugins), *args.assignments]
+        scene = load_scene(args.scene, assignments, args.resolution)
         for warning in scene.warnings:  # also in summary.json
             _say("warning", warning)
         check_output_dir(out, args.overwrite)
@@ -358,6 +364,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from .scene import recorded_resolution
 
     resolution = args.resolution or "coarse"
+    args.assignments = [*plugins.command_line_assignments(args.plugins), *args.assignments]
     cases = [parse_case(text, args.assignments, resolution) for text in args.cases]
     if args.case_file is not None:
         cases += read_case_file(args.case_file, args.assignments, resolution)

@@ -47,6 +47,8 @@ from typing import TYPE_CHECKING, Any
 
 from .errors import SceneError
 from .outdir import write_text_atomic
+from .plugins import add_option as add_plugin_option
+from .plugins import command_line_assignments
 
 if TYPE_CHECKING:
     from .scene import Scene
@@ -150,6 +152,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--jobs", type=int, metavar="N", help="levels run at once (default: min(levels, CPU count))")
     p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier study of other settings in DIR")
+    add_plugin_option(p)
     return p
 
 
@@ -199,7 +202,8 @@ def settings_from(args: argparse.Namespace) -> Settings:
     ratio = DEFAULT_RATIO if ratio is None else ratio
     if not (math.isfinite(ratio) and ratio >= MIN_RATIO):
         raise SceneError("--ratio", f"the cells must grow by at least {MIN_RATIO:g} per level, got {ratio:g}")
-    return Settings(_source(args.scene), vary, levels, args.resolution, tuple(args.assignments), float(ratio))
+    assignments = (*command_line_assignments(args.plugins), *args.assignments)
+    return Settings(_source(args.scene), vary, levels, args.resolution, assignments, float(ratio))
 
 
 def _source(scene: str) -> str:

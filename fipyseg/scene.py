@@ -39,13 +39,14 @@ from typing import Any
 
 import tomli_w
 
+from . import plugins
 from .core.registry import Param
-from .core.submodel import Submodel
+from .core.submodel import DomainModel, EnergyModel, FlowModel, Submodel, TransportModel
 from .dem import dem_presets
 from .errors import SceneError
 from .geometry import ColumnGeometry, DiskGeometry, HopperSectorGeometry, RectangleGeometry, SiloGeometry
 from .geometry.presets import RESOLUTIONS, preset_info
-from .physics import DiffusionModel, KLaw, Mixture, PercolationModel
+from .physics import DiffusionModel, KLaw, Mixture, PercolationModel, Rheology
 from .resources import DEFAULT_MAX_CELLS, check_cells, check_resources
 from .silo import DISCHARGE_SCHEMA, MAP_FRACTIONS, check_map_fractions, discharge_presets
 
@@ -145,6 +146,14 @@ SUBMODEL_SECTIONS = {
     "energy": "none",
     "segregation": "fines_transport",
 }
+#: the role whose names each submodel section (its ``model`` key) accepts
+SECTION_ROLES: dict[str, type[Submodel]] = {
+    "domain": DomainModel,
+    "flow": FlowModel,
+    "rheology": Rheology,
+    "energy": EnergyModel,
+    "segregation": TransportModel,
+}
 SEGREGATION_KEYS = {
     "model",
     "percolation",
@@ -201,6 +210,33 @@ def read_scene_file(path: str | Path) -> dict[str, Any]:
         raise SceneError("scene", f"{str(p)!r} is not valid TOML: {exc}") from None
 
 
+def _checked_plugin_list(value: Any) -> list[str]:
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise SceneError(".".join(plugins.SCENE_KEY), f"must be a list of files and module names, got {value!r}")
+    return list(value)
+
+
+def _plugin_list(data: dict[str, Any]) -> list[str]:
+    """The plugins a scene's ``[plugins]`` table lists (checked), or []."""
+    table = data.get("plugins")
+    if table is None:
+        return []
+    if not isinstance(table, dict):
+        raise SceneError("plugins", f"must be a table with the key 'load', got {table!r}")
+    unknown = sorted(set(table) - {"load"})
+    if unknown:
+        raise SceneError(f"plugins.{unknown[0]}", "unknown key (allowed: load)")
+    return _checked_plugin_list(table.get("load", []))
+
+
+def _plugin_paths_from(data: dict[str, Any], base: Path) -> dict[str, Any]:
+    """``data`` with the plugin files of its ``[plugins]`` table made absolute, relative to ``base``."""
+    listed = _plugin_list(data)
+    if listed:
+        data = {**data, "plugins": {"load": [plugins.absolute_spec(spec, base) for spec in listed]}}
+    return data
+
+
 def parse_assignment(text: str) -> tuple[list[str], Any]:
     """Split ``"a.b.c=value"`` into a key path and a TOML value (bare words are strings)."""
     if "=" not in text:
@@ -217,10 +253,15 @@ def parse_assignment(text: str) -> tuple[list[str], Any]:
 
 
 def apply_assignments(data: dict[str, Any], assignments: list[str]) -> dict[str, Any]:
-    """Return a copy of ``data`` with each ``key=value`` of ``assignments`` set."""
+    """Return a copy of ``data`` with each ``key=value`` of ``assignments`` set.
+
+    ``plugins.load`` adds to the scene's list of plugins instead of replacing it.
+    """
     out = copy.deepcopy(data)
     for text in assignments:
         path, value = parse_assignment(text)
+        if tuple(path) == plugins.SCENE_KEY:
+            value = _plugin_list(out) + [v for v in _checked_plugin_list(value) if v not in _plugin_list(out)]
         node = out
         for part in path[:-1]:
             child = node.setdefault(part, {})
@@ -370,7 +411,7 @@ def _segregation(data: dict[str, Any], mixture: Mixture) -> dict[str, Any] | Non
     sec = _section(data, "segregation")
     if sec.get("model", "fines_transport") == "none":
         return None
-    submodel = Submodel.lookup(sec.get("model", "fines_transport"), "segregation.model")
+    submodel = TransportModel.lookup(sec.get("model", "fines_transport"), "segregation.model")
     own = submodel.all_params()
     unknown = sorted(set(sec) - SEGREGATION_KEYS - set(own))
     if unknown:
@@ -408,7 +449,7 @@ def _submodel_section(data: dict[str, Any], name: str) -> dict[str, Any] | None:
     model = sec.pop("model", SUBMODEL_SECTIONS[name])
     if model == "none":
         return None
-    cls = Submodel.lookup(model, f"{name}.model")
+    cls = SECTION_ROLES[name].lookup(model, f"{name}.model")
     return {"model": cls.name, **cls.resolve_params(sec, name)}
 
 
@@ -427,11 +468,16 @@ def validate_scene(data: dict[str, Any], resolution: str | None = None) -> Scene
     """
     if not isinstance(data, dict):
         raise SceneError("scene", "must be a TOML table")
-    known = set(SCHEMA) | set(SUBMODEL_SECTIONS) | {"geometry", "discharge"}
+    known = set(SCHEMA) | set(SUBMODEL_SECTIONS) | {"geometry", "discharge", "plugins"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise SceneError(unknown[0], f"unknown section (allowed: {', '.join(sorted(known))})")
+    # first: the plugins' classes are then known by name like the built-ins
+    plugins.load_entry_points()
+    loaded = plugins.load_plugins(_plugin_list(data), ".".join(plugins.SCENE_KEY))
     resolved: dict[str, Any] = {name: _check_fixed(data, name) for name in SCHEMA}
+    if loaded:
+        resolved["plugins"] = {"load": loaded}
     recorded = resolved["scene"]["resolution"]
     resolution = scene_resolution(recorded, resolution)
     resolved["scene"]["resolution"] = resolution
@@ -666,7 +712,7 @@ def load_scene(source: str, assignments: list[str] | None = None, resolution: st
             f"{source!r} is a silo geometry (use 'fipyseg mesh {source}'); its discharges are: {', '.join(cases)}",
         )
     elif source.endswith(".toml") or Path(source).exists():
-        data = read_scene_file(source)
+        data = _plugin_paths_from(read_scene_file(source), Path(source).expanduser().resolve().parent)
     else:
         raise SceneError("scene", f"unknown preset {source!r} and no such file (presets: {', '.join(SCENE_PRESETS)})")
     data = apply_assignments(data, assignments or [])

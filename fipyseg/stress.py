@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .errors import SceneError
+from .plugins import add_option as add_plugin_option
 
 if TYPE_CHECKING:
     from .study import RunOutcome
@@ -675,6 +676,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--jobs", type=int, metavar="N", help="cases run at once (default: the CPU count)")
     p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier result of other settings in DIR")
+    add_plugin_option(p)
     return p
 
 
@@ -696,6 +698,7 @@ def main(args: argparse.Namespace) -> int:
             jobs=jobs,
             overwrite=args.overwrite,
             progress=progress_mode(not args.no_progress),
+            plugins=args.plugins,
         )
     except KeyboardInterrupt:
         if not (Path(args.out) / CASES_GROUP).is_dir():
@@ -729,23 +732,30 @@ def run_stress(
     jobs: int = 1,
     overwrite: bool = False,
     progress: str = "none",
+    plugins: Sequence[str] = (),
 ) -> list[CaseResult]:
     """Run the (selected) cases into ``out``, write the tables; return one result per case, in the suite's order.
 
+    ``plugins`` (files or modules, :mod:`fipyseg.plugins`) are loaded first:
+    their percolation models and K laws join the suite's model x law cases.
     Every input is checked before anything is written (:class:`SceneError`).
     """
+    from .plugins import command_line_assignments
     from .study import RunSpec, resolved_scene, run_study, validate_specs
 
+    loaded = command_line_assignments(plugins)
     cases = select(stress_cases(resolution), only)
     runs = [c for c in cases if c.expect != "refused"]
-    specs = [RunSpec(c.name, c.source, (*QUIET, *c.assignments), resolution, CASES_GROUP) for c in runs]
+    specs = [RunSpec(c.name, c.source, (*loaded, *QUIET, *c.assignments), resolution, CASES_GROUP) for c in runs]
     scenes = []
     for spec in specs:
         try:
             scenes.extend(validate_specs([spec]))
         except SceneError as exc:  # a case of the suite that its scene refuses: a bug of the suite
             raise SceneError(exc.field, f"(case {spec.name}) {exc.message}") from None
-    settings = {"resolution": resolution}  # --only runs a part of the same suite: its folder is continued
+    settings: dict[str, Any] = {"resolution": resolution}  # --only runs a part of the same suite: continued
+    if loaded:
+        settings["plugins"] = loaded
     target = _start_folder(out, settings, overwrite)
     outcomes: list[RunOutcome] = run_study(specs, target, jobs=jobs, progress=progress, scenes=scenes) if specs else []
     by_name = {
