@@ -262,6 +262,7 @@ def fit_correlation(omega0: Sequence[float], K: Sequence[float]) -> Correlation:
         distinct omega0 (a line needs two abscissae).
     """
     import numpy as np
+    from scipy.stats import linregress
 
     x = np.asarray(omega0, dtype=float)
     y = np.asarray(K, dtype=float)
@@ -274,14 +275,12 @@ def fit_correlation(omega0: Sequence[float], K: Sequence[float]) -> Correlation:
         raise ValueError(
             f"a K(omega0) line needs at least 2 distinct omega0, got {distinct.size} ({', '.join(map(str, distinct))})"
         )
-    xm, ym = x.mean(), y.mean()
-    dx, dy = x - xm, y - ym
-    b = float(np.dot(dx, dy) / np.dot(dx, dx))
-    a = float(ym - b * xm)
-    ss_res = float(np.sum((y - (a + b * x)) ** 2))
-    ss_tot = float(np.dot(dy, dy))
-    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0
-    return Correlation(a=a, b=b, r2=r2, omega0=tuple(map(float, x)), K=tuple(map(float, y)))
+    fit = linregress(x, y)
+    # every K equal: the horizontal line fits exactly (linregress reports r = 0 there)
+    r2 = float(fit.rvalue) ** 2 if np.ptp(y) > 0 else 1.0
+    return Correlation(
+        a=float(fit.intercept), b=float(fit.slope), r2=r2, omega0=tuple(map(float, x)), K=tuple(map(float, y))
+    )
 
 
 # -- checks --------------------------------------------------------------------------------
