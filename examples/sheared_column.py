@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fipyseg.runner import build_run, segregation_time
+from fipyseg.cases import segregation_time
+from fipyseg.runner import build_run
 from fipyseg.scene import load_scene
 from fipyseg.verification import gray_thornton_profile
 

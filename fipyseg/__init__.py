@@ -12,7 +12,7 @@ The pieces, in the direction data flows:
 - :mod:`fipyseg.runner` and :mod:`fipyseg.cli`: runs, results, checkpoints.
 
 The extension API (``from fipyseg import KLaw, PercolationModel,
-DiffusionModel, Rheology, Submodel, FlowModel, Param, Observer``): subclass
+DiffusionModel, Rheology, Submodel, FlowModel, Case, Param, Observer``): subclass
 a role's class with a ``name`` and a scene picks it by that name; from the
 command line, ``--plugin FILE.py`` loads such classes (:mod:`fipyseg.plugins`).
 """
@@ -34,6 +34,7 @@ _EXTENSION_API = {
     "EnergyModel": "fipyseg.core.submodel",
     "TransportModel": "fipyseg.core.submodel",
     "Observer": "fipyseg.core.observers",
+    "Case": "fipyseg.cases.base",
     "KLaw": "fipyseg.physics.klaws",
     "PercolationModel": "fipyseg.physics.percolation",
     "DiffusionModel": "fipyseg.physics.percolation",

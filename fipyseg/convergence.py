@@ -280,7 +280,8 @@ def _mesh_level(settings: Settings, base: Scene, factor: float) -> list[str]:
 
 
 def _time_levels(settings: Settings, base: Scene) -> tuple[list[list[str]], list[float | None]]:
-    from .runner import build_segregation, resolve_t_end
+    from .build import build_segregation
+    from .runner import resolve_t_end
 
     if not _is_time_dependent(base):
         raise SceneError(

@@ -8,7 +8,6 @@ half-written result under the requested name.
 from __future__ import annotations
 
 import hashlib
-import math
 import shlex
 import time
 from dataclasses import dataclass, field
@@ -17,32 +16,19 @@ from typing import Any
 
 import numpy as np
 
+from .build import build_submodels
+from .cases import Case, cases_for
 from .core.observers import CheckpointObserver, ConservationObserver, Observer, ProgressObserver
 from .core.submodel import Submodel
 from .core.sweep import DEFAULT_TARGET_SWEEPS, SweepManager, TimeControl, read_checkpoint
 from .errors import RunInterruptedError, RunStoppedError, SceneError, TimeStepError, one_line
-from .geometry import ColumnGeometry, HopperSectorGeometry, make_mesh
+from .geometry import make_mesh
 from .outdir import check_target, new_stage, publish, remove_stage, resolve_target, staging_dir
-from .output import (
-    ColumnProfileObserver,
-    FieldWriter,
-    SegregationIndexObserver,
-    plot_cavity_centerlines,
-    plot_cell_field,
-    plot_column_profiles,
-    write_json,
-)
-from .physics import ConservativeLevelSet, DiffusionModel, FinesTransport, KLaw, LidDrivenCavity, PercolationModel
-from .physics.flow import cavity_centerlines, ghia_re100_rms
-from .scene import SECTION_ROLES, Scene, dump_toml, is_discharge, load_scene
-from .silo import discharge_observers, discharge_results, discharge_time_estimate
-from .verification import gray_thornton_profile
-from .verification.level_set_cases import PERIODIC_FLOW_KINDS, level_set_results
+from .output import FieldWriter, plot_cell_field, write_json
+from .physics import FinesTransport
+from .scene import Scene, dump_toml, load_scene
 
 CHECKPOINT = "checkpoint.npz"
-#: ``t_end = "auto"`` of a discharge, in steady discharge times (fill volume over the outlet rate):
-#: the coarse funnel-flow silo needs 2.1, the default one more than 3 (its outlet draws air late on)
-DISCHARGE_END_FACTOR = 5.0
 
 
 def check_output_dir(out: Path, overwrite: bool) -> Path:
@@ -50,76 +36,15 @@ def check_output_dir(out: Path, overwrite: bool) -> Path:
     return check_target(out, overwrite)
 
 
-def build_segregation(scene: Scene) -> FinesTransport | None:
-    """The fines transport submodel of a scene, or None if the scene has none."""
-    seg = dict(scene.data["segregation"])
-    if seg.get("model") == "none":
-        return None
-    mixture = scene.mixture
-    k_law = None
-    if "k_law" in seg:
-        k_law = KLaw.lookup(seg.pop("k_law"))(omega0=mixture.omega0, **seg.pop("k_law_params"))
-    seg.pop("k_law_params", None)
-    percolation = PercolationModel.lookup(seg.pop("percolation"))(
-        mixture=mixture, k_law=k_law, **seg.pop("percolation_params")
-    )
-    diffusion = DiffusionModel.lookup(seg.pop("diffusion"))(mixture=mixture, **seg.pop("diffusion_params"))
-    model = SECTION_ROLES["segregation"].lookup(seg.pop("model"))
-    return model(percolation=percolation, diffusion=diffusion, **seg)
-
-
-def build_submodels(scene: Scene) -> list[Submodel]:
-    """Only the submodels the scene lists."""
-    out: list[Submodel] = []
-    rheology = None
-    for section in ("domain", "flow", "rheology", "energy"):
-        sec = dict(scene.data[section])
-        name = sec.pop("model")
-        if name == "none":
-            continue
-        if section == "energy":  # linearised with the rheology's d(eta)/d(theta)
-            sec["rheology"] = rheology
-        sm = SECTION_ROLES[section].lookup(name)(**sec)
-        if section == "rheology":
-            rheology = sm
-        out.append(sm)
-    seg = build_segregation(scene)
-    if seg is not None:
-        out.append(seg)
-    return out
-
-
-def segregation_time(scene: Scene, species: FinesTransport) -> float:
-    """H / q of the sheared column at omega0 (s): the exact time of complete segregation."""
-    geo = scene.geometry
-    gd = scene.data["flow"].get("shear_rate", 0.0)
-    q = float(species.percolation.rate(np.array([scene.mixture.omega0]), np.array([gd]))[0])
-    return geo.height / q if q > 0 else math.inf
-
-
 def resolve_t_end(scene: Scene, species: FinesTransport | None) -> float:
-    """End time (s): given, or 'auto' (column: 1.5 H/q; hopper sector: 2 residence times; rotation/vortex: a period;
-    discharge: ``DISCHARGE_END_FACTOR`` steady discharge times)."""
+    """End time (s): given, or for ``"auto"`` the rule of the first case of the scene that has one."""
     t_end = scene.data["time"]["t_end"]
     if t_end != "auto":
         return float(t_end)
-    if is_discharge(scene.data, scene.geometry):
-        return DISCHARGE_END_FACTOR * discharge_time_estimate(scene)
-    geo = scene.geometry
-    flow = scene.data["flow"]
-    if flow.get("model") == "prescribed_flow" and flow.get("kind") in PERIODIC_FLOW_KINDS:
-        return float(flow["period"])
-    if isinstance(geo, ColumnGeometry) and species is not None:
-        t = 1.5 * segregation_time(scene, species)
-        if not math.isfinite(t):
-            raise SceneError(
-                "time.t_end",
-                "cannot be 'auto': the percolation speed at omega0 is zero "
-                "(no shear, or K clipped to 0); give the end time in seconds",
-            )
-        return t
-    if isinstance(geo, HopperSectorGeometry) and scene.data["flow"].get("kind") == "radial_hopper":
-        return 2.0 * geo.interior_volume() / scene.data["flow"]["flow_rate"]
+    for case in cases_for(scene):
+        t = case.end_time(species)
+        if t is not None:
+            return t
     raise SceneError("time.t_end", "cannot be 'auto' for this scene: give the end time in seconds")
 
 
@@ -140,6 +65,8 @@ class Run:
     output_times: list[float]
     species: FinesTransport | None
     observers: dict[str, Observer] = field(default_factory=dict)
+    #: the kinds of run the scene is (:func:`fipyseg.cases.cases_for`), in their order
+    cases: list[Case] = field(default_factory=list)
 
 
 def build_run(
@@ -169,12 +96,12 @@ def build_run(
         flow_sweeps=tc["flow_sweeps"],
         flow_interval=tc["flow_interval"],
     )
+    cases = cases_for(scene)
     observers: dict[str, Observer] = {}
     if species is not None:
         observers["fines"] = ConservationObserver("fines", species.fines_balance)
-        if isinstance(scene.geometry, ColumnGeometry):
-            observers["profiles"] = ColumnProfileObserver()
-            observers["segregation_index"] = SegregationIndexObserver(scene.mixture.omega0)
+    for case in cases:
+        observers.update(case.observers(submodels, species))
     if scene.data["output"]["fields"]:
         observers["fields"] = FieldWriter(
             workdir / "fields", ["omega", "phi", "density", "viscosity", "theta", "shear_rate", "velocity", "pressure"]
@@ -184,18 +111,9 @@ def build_run(
         observers["checkpoint"] = CheckpointObserver(
             workdir / CHECKPOINT, every_steps=out["checkpoint_steps"], every_seconds=out["checkpoint_seconds"]
         )
-    discharge = is_discharge(scene.data, scene.geometry)
     if progress:
-        measure = None
-        if discharge:
-
-            def measure(run: SweepManager) -> tuple[float, float, str]:
-                done = observers["outlet"].fraction_discharged
-                return done, scene.data["discharge"]["stop_fraction"], f"{done:.1%} discharged, t = {run.t:.3g} s"
-
+        measure = next((m for case in cases if (m := case.progress(observers)) is not None), None)
         observers["progress"] = ProgressObserver(t_end, label=one_line(scene.name), measure=measure)
-    if discharge:
-        observers.update(discharge_observers(scene, submodels, scene.mixture.omega0))
     manager = SweepManager(
         silo,
         submodels,
@@ -203,7 +121,7 @@ def build_run(
         observers=list(observers.values()) + list(extra_observers or []),
         context={"mixture": scene.mixture},
     )
-    return Run(scene, manager, t_end, output_times, species, observers)
+    return Run(scene, manager, t_end, output_times, species, observers, cases)
 
 
 def summarize(run: Run, runtime_s: float) -> dict[str, Any]:
@@ -239,17 +157,6 @@ def summarize(run: Run, runtime_s: float) -> dict[str, Any]:
         diag = run.species.diagnostics()
         summary.update(diag)
         summary["fines_conservation_error"] = max(diag["fines_conservation_error"], run.observers["fines"].max_error)
-    if "segregation_index" in run.observers:
-        seg = run.observers["segregation_index"]
-        exact = segregation_time(run.scene, run.species)
-        summary["segregation_time_s"] = seg.segregation_time
-        summary["segregation_time_exact_s"] = exact
-        # meaningful for a constant K (exact H/q); for other laws H/q is taken at omega0
-        summary["segregation_time_relative_error"] = (
-            None if seg.segregation_time is None else seg.segregation_time / exact - 1.0
-        )
-        summary["segregation_index_crossings_s"] = {f"{k:g}": v for k, v in seg.crossing_times.items()}
-        summary["segregation_index_final"] = seg.history[-1][1]
     return summary
 
 
@@ -281,17 +188,6 @@ def field_checks(run: Run) -> dict[str, Any]:
         out["omega_min_all"], out["omega_max_all"] = float(np.min(w)), float(np.max(w))
         out["omega_outside_unit_cells"] = int(np.count_nonzero((w < 0.0) | (w > 1.0)))
     return out
-
-
-def _column_exact(scene: Scene, run: Run) -> Any:
-    """The exact Gray-Thornton profile for a column without diffusion, else None."""
-    if run.species is None or scene.data["segregation"]["diffusion"] != "none":
-        return None
-    t_seg = segregation_time(scene, run.species)
-    if not math.isfinite(t_seg) or scene.data["segregation"].get("k_law", "constant") != "constant":
-        return None
-    q = scene.geometry.height / t_seg
-    return lambda z, t: gray_thornton_profile(z, t, scene.geometry.height, q, scene.mixture.omega0)
 
 
 def run_scene(
@@ -425,38 +321,22 @@ def _run_in(
         pass
     runtime = build_s + run.manager.stats.wall_time_s
     summary = summarize(run, runtime)
-    if "profiles" in run.observers:
-        prof = run.observers["profiles"]
-        prof.write_csv(stage / "profiles.csv")
-    if scene.data["output"]["figures"]:
-        figs = stage / "figures"
-        figs.mkdir(exist_ok=True)
-        if "profiles" in run.observers:
-            plot_column_profiles(
-                run.observers["profiles"].rows,
-                figs / "profiles.png",
-                _column_exact(scene, run),
-                title=f"{scene.name}: fines fraction over height",
-            )
+    figures = scene.data["output"]["figures"]
+    if figures:
+        (stage / "figures").mkdir(exist_ok=True)
         if run.species is not None:
             plot_cell_field(
                 run.manager.mesh,
                 run.species.omega.value,
-                figs / "omega_final.png",
+                stage / "figures" / "omega_final.png",
                 "omega (-)",
                 title=f"{scene.name}: fines fraction at t = {run.manager.t:.3g} s",
                 vmin=0.0,
                 vmax=1.0,
                 interface=_phi_values(run),
             )
-    cavity = next((sm for sm in run.manager.submodels if isinstance(sm, LidDrivenCavity)), None)
-    if cavity is not None:
-        summary.update(_cavity_results(run, cavity, stage, scene.data["output"]["figures"]))
-    level_set = next((sm for sm in run.manager.submodels if isinstance(sm, ConservativeLevelSet)), None)
-    if level_set is not None:
-        summary.update(_level_set_results(run, level_set, stage, scene.data["output"]["figures"]))
-    if "outlet" in run.observers:
-        summary.update(discharge_results(run, stage, scene.data["output"]["figures"]))
+    for case in run.cases:
+        summary.update(case.results(run, stage, figures))
     write_json(stage / "summary.json", summary)
     return summary
 
@@ -465,42 +345,3 @@ def _phi_values(run: Run) -> np.ndarray | None:
     """phi (cell values) for the interface on the maps, None without a phi field (no line where it is uniform)."""
     fields = run.manager.fields
     return np.asarray(fields["phi"].value) if "phi" in fields else None
-
-
-def _level_set_results(run: Run, level_set: ConservativeLevelSet, stage: Path, figures: bool) -> dict[str, Any]:
-    """Level-set numbers (area and L1 shape errors for periodic flows) and figures/interface.png."""
-    out = level_set_results(run, level_set)
-    if figures:
-        flow = run.scene.data["flow"]
-        periodic = flow.get("kind") in PERIODIC_FLOW_KINDS
-        plot_cell_field(
-            run.manager.mesh,
-            level_set.phi.value,
-            stage / "figures" / "interface.png",
-            "phi (-)",
-            title=(
-                f"{run.scene.name}: phi at t = {run.manager.t:.3g} s; white: phi = 0.5, dashed red: initial"
-                + (f"\narea error {out['area_error']:.1e}, L1 {out['shape_error_l1']:.2e} m^2" if periodic else "")
-            ),
-            cmap="cividis",
-            vmin=0.0,
-            vmax=1.0,
-            interface=level_set.phi.value,
-            reference_interface=level_set.phi_initial,
-        )
-    return out
-
-
-def _cavity_results(run: Run, cavity: LidDrivenCavity, stage: Path, figures: bool) -> dict[str, Any]:
-    """centerlines.csv (line,x,y,u,v in lid units), and the RMS error against Ghia at Re = 100."""
-    rows = cavity_centerlines(run.manager.mesh, cavity.velocity.value, cavity.p["lid_velocity"])
-    with open(stage / "centerlines.csv", "w") as fh:
-        fh.write("line,x,y,u,v\n")
-        fh.writelines(f"{line},{x:.6g},{y:.6g},{u:.9g},{v:.9g}\n" for line, x, y, u, v in rows)
-    out: dict[str, Any] = {"reynolds": cavity.p["reynolds"], "centerline_points_per_line": len(rows) // 2}
-    if cavity.p["reynolds"] == 100.0:
-        out["ghia_rms_u"] = ghia_re100_rms(run.manager.mesh, cavity.velocity.value, cavity.p["lid_velocity"])
-    out.update(cavity.diagnostics())
-    if figures:
-        plot_cavity_centerlines(rows, stage / "figures" / "centerlines.png", cavity.p["reynolds"])
-    return out

@@ -33,6 +33,7 @@ import dataclasses
 import math
 import re
 import tomllib
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,13 +43,12 @@ import tomli_w
 from . import plugins
 from .core.registry import Param
 from .core.submodel import DomainModel, EnergyModel, FlowModel, Submodel, TransportModel
-from .dem import dem_presets
 from .errors import SceneError
 from .geometry import ColumnGeometry, DiskGeometry, HopperSectorGeometry, RectangleGeometry, SiloGeometry
 from .geometry.presets import RESOLUTIONS, preset_info
 from .physics import DiffusionModel, KLaw, Mixture, PercolationModel, Rheology
 from .resources import DEFAULT_MAX_CELLS, check_cells, check_resources
-from .silo import DISCHARGE_SCHEMA, MAP_FRACTIONS, check_map_fractions, discharge_presets
+from .silo import DISCHARGE_SCHEMA, MAP_FRACTIONS, check_map_fractions
 
 GEOMETRY_KINDS: dict[str, type] = {
     "silo": SiloGeometry,
@@ -618,81 +618,38 @@ def _geometry_table(data: dict[str, Any], geometry: Any) -> dict[str, Any]:
 
 
 # -- presets ------------------------------------------------------------------------------
-SCENE_PRESETS: dict[str, dict[str, Any]] = {
-    "sheared-column": {
-        "scene": {
-            "name": "sheared-column",
-            "description": "Gray-Thornton sheared column: segregation under uniform shear, exact shock solution",
-        },
-        "geometry": {"preset": "sheared-column"},
-        "mixture": {"d_fine": 0.521e-3, "d_coarse": 2.24e-3, "omega0": 0.2, "rho_bulk": 1450.0},
-        "flow": {"model": "prescribed_flow", "kind": "simple_shear", "shear_rate": 10.0},
-        "segregation": {"percolation": "combined", "k_law": "constant"},
-        "time": {"t_end": "auto", "cfl": 0.5},
-        "output": {"times": 30},
-    },
-    "hopper-sector": {
-        "scene": {
-            "name": "hopper-sector",
-            "description": "steady converging flow of a 30 deg wedge hopper (speed ~ 1/r), fed at omega0 from the top",
-        },
-        "geometry": {"preset": "hopper-sector"},
-        "mixture": {"d_fine": 0.521e-3, "d_coarse": 2.24e-3, "omega0": 0.2, "rho_bulk": 1450.0},
-        "flow": {"model": "prescribed_flow", "kind": "radial_hopper", "flow_rate": 2e-4},
-        "segregation": {"percolation": "combined", "k_law": "constant"},
-        "time": {"t_end": "auto", "cfl": 1.0},
-        "output": {"times": 20},
-    },
-}
+class _Presets(Mapping[str, dict[str, Any]]):
+    """The preset scenes of every registered case (:meth:`fipyseg.cases.Case.presets`), by name.
 
-SCENE_PRESETS["cavity"] = {
-    "scene": {
-        "name": "cavity",
-        "description": "lid-driven square cavity (Re = 100 by default), centre lines against Ghia et al. 1982",
-    },
-    "geometry": {"preset": "cavity"},
-    "domain": {"model": "none"},
-    "flow": {"model": "lid_driven_cavity", "reynolds": 100.0},
-    "segregation": {"model": "none"},
-    # two implicit steps of 1000 lid times: the transient term is negligible, each step a steady solve
-    "time": {"t_end": 2000.0, "dt": 1000.0, "adaptive": False, "max_sweeps": 40},
-    "output": {"times": 2},
-}
+    Read from the cases when used, so that a plugin's cases add theirs; the
+    table is rebuilt only when the registered cases change.
+    """
 
-# level-set verification (fipyseg.verification.level_set_cases): one period of an
-# analytic flow on unstructured triangles, cell size 0.04 / 0.02 / 0.01 m
-# (coarse / default / fine); the exact final phi is the initial one
-_LEVEL_SET_TIME = {"t_end": "auto", "cfl": 0.8}
-SCENE_PRESETS["zalesak"] = {
-    "scene": {
-        "name": "zalesak",
-        "description": "level set: Zalesak's slotted disk, one solid-body revolution (area and L1 shape errors)",
-    },
-    # the disk about the centre of rotation: the flow is tangential to the boundary
-    "geometry": {"kind": "disk", "radius": 0.5, "center_x": 0.5, "center_y": 0.5, "cell_size": 0.02},
-    "domain": {"model": "conservative_level_set", "initial_shape": "slotted_disk"},
-    "flow": {"model": "prescribed_flow", "kind": "rotation", "period": 1.0, "center_x": 0.5, "center_y": 0.5},
-    "segregation": {"model": "none"},
-    "time": dict(_LEVEL_SET_TIME),
-    "output": {"times": 4},
-}
-SCENE_PRESETS["vortex"] = {
-    "scene": {
-        "name": "vortex",
-        "description": "level set: Rider-Kothe single vortex reversed at T/2 = 1 s (area and L1 shape errors)",
-    },
-    "geometry": {"kind": "rectangle", "width": 1.0, "height": 1.0, "cell_size": 0.02},
-    "domain": {"model": "conservative_level_set", "initial_shape": "disk"},
-    "flow": {"model": "prescribed_flow", "kind": "single_vortex", "period": 2.0},
-    "segregation": {"model": "none"},
-    "time": dict(_LEVEL_SET_TIME),
-    "output": {"times": 4},
-}
+    def __init__(self) -> None:
+        self._key: tuple[str, ...] | None = None
+        self._table: dict[str, dict[str, Any]] = {}
 
-# the paper's 14 silo discharges (fipyseg.silo)
-SCENE_PRESETS.update(discharge_presets())
-# the DEM reference discharges (fipyseg.dem)
-SCENE_PRESETS.update(dem_presets())
+    def _current(self) -> dict[str, dict[str, Any]]:
+        from .cases import Case, case_presets
+
+        key = tuple(Case.registered())
+        if key != self._key:
+            self._table, self._key = case_presets(), key
+        return self._table
+
+    def __getitem__(self, name: str) -> dict[str, Any]:
+        return self._current()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._current())
+
+    def __len__(self) -> int:
+        return len(self._current())
+
+
+#: every preset scene by name: the sheared column, the hopper sector, the cavity, the level-set tests,
+#: the paper's 14 silo discharges and the DEM discharges (fipyseg.cases)
+SCENE_PRESETS: Mapping[str, dict[str, Any]] = _Presets()
 
 #: geometry presets: 'fipyseg mesh NAME'; their discharges are the scenes NAME-r{ratio}-w{omega0}
 MESH_ONLY_PRESETS = ("short-funnel", "short-mass", "tall-funnel", "tall-mass")

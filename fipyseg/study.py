@@ -495,8 +495,9 @@ def execute_run(
     default the run's name), or None. A keyboard interrupt is passed on
     (after the run has kept its checkpoint).
     """
+    from .build import build_segregation
     from .outdir import staging_dir
-    from .runner import CHECKPOINT, build_segregation, resolve_t_end, resume_scene, run_scene
+    from .runner import CHECKPOINT, resolve_t_end, resume_scene, run_scene
     from .scene import load_scene
 
     start = time.perf_counter()

@@ -6,6 +6,7 @@ life of the process), with the roles' names kept apart.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -184,3 +185,69 @@ def test_the_example_plugin_gives_a_k_law_and_a_percolation_model(tmp_path):
         shown = fipyseg("scenes", "sheared-column", "--plugin", str(example), "--set", assignment, cwd=tmp_path)
         assert shown.returncode == 0, shown.stderr
         assert assignment.split("=")[1] in shown.stdout
+
+
+CASE_PLUGIN = textwrap.dedent(
+    '''
+    import copy
+
+    from fipyseg import Case, Observer
+
+
+    class StepCount(Observer):
+        def on_start(self, run):
+            self.steps = 0
+
+        def on_step(self, run):
+            self.steps += 1
+
+
+    class CountedColumn(Case, name="counted_column"):
+        """The sheared column under another name, counting its steps into steps.txt (a test plugin)."""
+
+        @classmethod
+        def applies(cls, scene):
+            return scene.name == "counted-column"
+
+        @classmethod
+        def presets(cls):
+            from fipyseg.cases.column import ShearedColumn
+
+            data = copy.deepcopy(ShearedColumn.presets()["sheared-column"])
+            data["scene"] = {"name": "counted-column", "description": "the sheared column, its steps counted"}
+            data["geometry"] = {"kind": "column", "height": 0.05, "width": 0.0025, "cells_high": 20, "cells_wide": 2}
+            return {"counted-column": data}
+
+        def observers(self, submodels, species):
+            return {"count": StepCount()}
+
+        def results(self, run, stage, figures):
+            (stage / "steps.txt").write_text(str(run.observers["count"].steps))
+            return {"counted_steps": run.observers["count"].steps}
+    '''
+)
+
+
+def test_a_plugin_case_adds_a_preset_its_observers_and_its_results(tmp_path):
+    (tmp_path / "counted.py").write_text(CASE_PLUGIN, encoding="utf-8")
+    out = tmp_path / "run"
+    done = fipyseg(
+        "run",
+        "counted-column",
+        "--plugin",
+        "counted.py",
+        "--set",
+        "output.figures=false",
+        "--out",
+        str(out),
+        "--no-progress",
+        cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["counted_steps"] == summary["steps"] == int((out / "steps.txt").read_text())
+    assert "segregation_time_exact_s" in summary  # and it is still a sheared column
+    listed = fipyseg("scenes", cwd=tmp_path)
+    assert "counted-column" not in listed.stdout  # without the plugin, no such preset
+    refused = fipyseg("run", "counted-column", "--out", "again", cwd=tmp_path)
+    assert refused.returncode == 2 and "unknown preset 'counted-column'" in refused.stderr

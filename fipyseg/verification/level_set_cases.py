@@ -1,6 +1,7 @@
 """Level-set verification: Zalesak's slotted disk and the reversed single vortex.
 
-Both run as scene presets (``fipyseg run zalesak|vortex --out DIR``): the
+Both run as scene presets (``fipyseg run zalesak|vortex --out DIR``, the
+presets of :class:`fipyseg.cases.level_set.LevelSetCase`): the
 ``conservative_level_set`` submodel advected by a ``prescribed_flow`` on
 unstructured triangles, for one period, after which the exact solution is
 the initial field.
@@ -29,8 +30,6 @@ The errors (:func:`interface_errors`):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -113,48 +112,4 @@ def level_set_results(run: Run, level_set: ConservativeLevelSet) -> dict[str, An
     if flow.get("model") == "prescribed_flow" and flow.get("kind") in PERIODIC_FLOW_KINDS:
         out["periods"] = run.manager.t / flow["period"]
         out.update(interface_errors(run.manager.mesh.mesh, level_set.phi.value, level_set.phi_initial))
-    return out
-
-
-def run_level_set_case(
-    name: str,
-    workdir: str | Path,
-    resolution: str = "default",
-    assignments: Sequence[str] = (),
-) -> dict[str, Any]:
-    """Run a level-set preset in ``workdir`` without writing fields or figures; return its numbers.
-
-    The numbers are those the preset's ``summary.json`` holds
-    (:func:`level_set_results`), plus ``cells``, ``steps``,
-    ``rejected_steps``, ``max_cfl`` and ``runtime_s`` (wall time of the time
-    loop, s).
-
-    Parameters
-    ----------
-    name
-        ``"zalesak"`` or ``"vortex"`` (or any scene whose domain is the level set).
-    workdir
-        Folder for the mesh.
-    resolution
-        ``"coarse"``, ``"default"`` or ``"fine"`` (cell size 0.04, 0.02, 0.01 m).
-    assignments
-        ``--set`` style overrides, e.g. ``"domain.reinit_steps=0"``.
-    """
-    from ..physics.level_set import ConservativeLevelSet
-    from ..runner import build_run
-    from ..scene import load_scene
-
-    quiet = ["output.fields=false", "output.figures=false", "output.checkpoint_seconds=0"]
-    scene = load_scene(name, [*quiet, *assignments], resolution)
-    run = build_run(scene, Path(workdir))
-    stats = run.manager.run(run.t_end, run.output_times)
-    ls = next(sm for sm in run.manager.submodels if isinstance(sm, ConservativeLevelSet))
-    out = level_set_results(run, ls)
-    out.update(
-        cells=run.manager.mesh.mesh.numberOfCells,
-        steps=stats.steps,
-        rejected_steps=stats.rejected_steps,
-        max_cfl=stats.max_cfl,
-        runtime_s=stats.wall_time_s,
-    )
     return out

@@ -190,8 +190,8 @@ def radial_lead_for_scene(scene: Scene, sample_edges: np.ndarray | None = None) 
     hopper or above, and fines whose percolation speed is proportional to
     the shear rate (its K law, if any, taken at omega0).
     """
+    from ..build import build_segregation
     from ..geometry.shapes import SiloGeometry
-    from ..runner import build_segregation
 
     geo, dom = scene.geometry, scene.data["domain"]
     if not isinstance(geo, SiloGeometry):

@@ -9,6 +9,10 @@ the exact solution of both after one period.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -18,11 +22,53 @@ from fipyseg.geometry import RectangleGeometry, make_mesh, preset_geometry
 from fipyseg.physics import ConservativeLevelSet, FixedDomain, PrescribedFlow
 from fipyseg.physics.level_set import slotted_disk_distance
 from fipyseg.scene import load_scene
-from fipyseg.verification.level_set_cases import area_inside_contour, interface_errors, run_level_set_case
+from fipyseg.verification.level_set_cases import area_inside_contour, interface_errors, level_set_results
 
 from .conftest import net_outflow
 
 RESOLUTIONS = ("coarse", "default")  # fine (0.01 m) takes minutes: see docs/verification.rst
+
+
+def run_level_set_case(
+    name: str,
+    workdir: str | Path,
+    resolution: str = "default",
+    assignments: Sequence[str] = (),
+) -> dict[str, Any]:
+    """Run a level-set preset in ``workdir`` without writing fields or figures; return its numbers.
+
+    The numbers are those the preset's ``summary.json`` holds
+    (:func:`level_set_results`), plus ``cells``, ``steps``,
+    ``rejected_steps``, ``max_cfl`` and ``runtime_s`` (wall time of the time
+    loop, s).
+
+    Parameters
+    ----------
+    name
+        ``"zalesak"`` or ``"vortex"`` (or any scene whose domain is the level set).
+    workdir
+        Folder for the mesh.
+    resolution
+        ``"coarse"``, ``"default"`` or ``"fine"`` (cell size 0.04, 0.02, 0.01 m).
+    assignments
+        ``--set`` style overrides, e.g. ``"domain.reinit_steps=0"``.
+    """
+    from fipyseg.runner import build_run
+
+    quiet = ["output.fields=false", "output.figures=false", "output.checkpoint_seconds=0"]
+    scene = load_scene(name, [*quiet, *assignments], resolution)
+    run = build_run(scene, Path(workdir))
+    stats = run.manager.run(run.t_end, run.output_times)
+    ls = next(sm for sm in run.manager.submodels if isinstance(sm, ConservativeLevelSet))
+    out = level_set_results(run, ls)
+    out.update(
+        cells=run.manager.mesh.mesh.numberOfCells,
+        steps=stats.steps,
+        rejected_steps=stats.rejected_steps,
+        max_cfl=stats.max_cfl,
+        runtime_s=stats.wall_time_s,
+    )
+    return out
 
 
 def _report(name: str, rows: list[dict]) -> None:

@@ -25,9 +25,9 @@ import math
 import numpy as np
 import pytest
 
+from fipyseg.cases import segregation_time
 from fipyseg.physics import FinesTransport
 from fipyseg.physics.species import tvd_limiter
-from fipyseg.runner import segregation_time
 from fipyseg.verification import gray_thornton_fronts
 
 from .conftest import make_run

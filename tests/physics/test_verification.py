@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fipyseg.runner import segregation_time
+from fipyseg.cases import segregation_time
 from fipyseg.verification import gray_thornton_fronts, logistic_profile, logistic_z0
 
 from .conftest import make_run
