@@ -59,10 +59,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_species import machine_info, replace_section  # noqa: E402
 
+from fipyseg.cases.cavity import ghia_re100_rms  # noqa: E402
 from fipyseg.core.fields import FieldRegistry  # noqa: E402
 from fipyseg.core.submodel import Submodel  # noqa: E402
 from fipyseg.geometry import ColumnGeometry, SiloMesh, make_mesh  # noqa: E402
-from fipyseg.physics.flow import NavierStokes, PressureBC, VelocityBC, ghia_re100_rms  # noqa: E402
+from fipyseg.physics.flow import NavierStokes, PressureBC, VelocityBC  # noqa: E402
 from fipyseg.verification import two_layer_poiseuille  # noqa: E402
 
 SECTION_HEADING = "## Measurements (bench/bench_flow_formulations.py)"

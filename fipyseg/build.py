@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
-from .core.submodel import Submodel
-from .physics import DiffusionModel, FinesTransport, KLaw, PercolationModel
-from .scene import SECTION_ROLES, Scene
+from .core.scene import Scene
+from .core.submodel import DomainModel, EnergyModel, FlowModel, Submodel, TransportModel
+from .physics import DiffusionModel, FinesTransport, KLaw, PercolationModel, Rheology
+
+#: the role whose names each submodel section (its ``model`` key) accepts
+SECTION_ROLES: dict[str, type[Submodel]] = {
+    "domain": DomainModel,
+    "flow": FlowModel,
+    "rheology": Rheology,
+    "energy": EnergyModel,
+    "segregation": TransportModel,
+}
 
 
 def build_segregation(scene: Scene) -> FinesTransport | None:

@@ -12,7 +12,6 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from .core.observers import Observer
-from .verification.reference import ghia_re100_u_centerline
 
 if TYPE_CHECKING:
     from .core.sweep import SweepManager
@@ -329,32 +328,6 @@ def plot_cell_field(
     ax.set_title(title, fontsize=9)
     fig.colorbar(coll, ax=ax, label=label)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
-
-
-def plot_cavity_centerlines(rows: list[tuple], path: Path, reynolds: float) -> Path:
-    """u on x = 0.5 and v on y = 0.5 of the cavity (lid units), with Ghia et al. (1982) at Re = 100."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    vert = np.array([(r[2], r[3]) for r in rows if r[0] == "vertical"])
-    hor = np.array([(r[1], r[4]) for r in rows if r[0] == "horizontal"])
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 4))
-    ax1.plot(vert[:, 1], vert[:, 0], label="fipyseg")
-    if reynolds == 100.0:
-        ref = ghia_re100_u_centerline()
-        ax1.plot(ref[:, 1], ref[:, 0], "ko", ms=4, label="Ghia et al. 1982")
-    ax1.set(xlabel="u / U", ylabel="y / L", title="vertical centre line x = 0.5")
-    ax2.plot(hor[:, 0], hor[:, 1])
-    ax2.set(xlabel="x / L", ylabel="v / U", title="horizontal centre line y = 0.5")
-    ax1.legend(fontsize=8)
-    fig.suptitle(f"lid-driven cavity, Re = {reynolds:g}", fontsize=10)
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)

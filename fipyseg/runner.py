@@ -10,14 +10,13 @@ from __future__ import annotations
 import hashlib
 import shlex
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .build import build_submodels
-from .cases import Case, cases_for
+from .cases import Run, cases_for
 from .core.observers import CheckpointObserver, ConservationObserver, Observer, ProgressObserver
 from .core.submodel import Submodel
 from .core.sweep import DEFAULT_TARGET_SWEEPS, SweepManager, TimeControl, read_checkpoint
@@ -53,20 +52,6 @@ def resolve_target_sweeps(given: int | None, submodels: list[Submodel]) -> int:
     if given is not None:
         return given
     return max([DEFAULT_TARGET_SWEEPS] + [n for sm in submodels if (n := sm.target_sweeps()) is not None])
-
-
-@dataclass
-class Run:
-    """A built run: mesh, manager and the observers that produce results."""
-
-    scene: Scene
-    manager: SweepManager
-    t_end: float
-    output_times: list[float]
-    species: FinesTransport | None
-    observers: dict[str, Observer] = field(default_factory=dict)
-    #: the kinds of run the scene is (:func:`fipyseg.cases.cases_for`), in their order
-    cases: list[Case] = field(default_factory=list)
 
 
 def build_run(

@@ -34,19 +34,20 @@ import math
 import re
 import tomllib
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
 from . import plugins
+from .build import SECTION_ROLES
+from .cases.discharge import is_discharge
 from .core.registry import Param
-from .core.submodel import DomainModel, EnergyModel, FlowModel, Submodel, TransportModel
+from .core.scene import Scene
 from .errors import SceneError
 from .geometry import ColumnGeometry, DiskGeometry, HopperSectorGeometry, RectangleGeometry, SiloGeometry
 from .geometry.presets import RESOLUTIONS, preset_info
-from .physics import DiffusionModel, KLaw, Mixture, PercolationModel, Rheology
+from .physics import DiffusionModel, KLaw, Mixture, PercolationModel
 from .resources import DEFAULT_MAX_CELLS, check_cells, check_resources
 from .silo import DISCHARGE_SCHEMA, MAP_FRACTIONS, check_map_fractions
 
@@ -146,14 +147,6 @@ SUBMODEL_SECTIONS = {
     "energy": "none",
     "segregation": "fines_transport",
 }
-#: the role whose names each submodel section (its ``model`` key) accepts
-SECTION_ROLES: dict[str, type[Submodel]] = {
-    "domain": DomainModel,
-    "flow": FlowModel,
-    "rheology": Rheology,
-    "energy": EnergyModel,
-    "segregation": TransportModel,
-}
 SEGREGATION_KEYS = {
     "model",
     "percolation",
@@ -163,35 +156,6 @@ SEGREGATION_KEYS = {
     "k_law_params",
     "diffusion_params",
 }
-
-
-@dataclass
-class Scene:
-    """A validated scene: plain data, ready for :func:`fipyseg.runner.build_run`.
-
-    Attributes
-    ----------
-    data
-        The resolved scene as nested dicts (what ``scene.toml`` holds).
-    geometry
-        The geometry at the requested resolution.
-    mixture
-        The binary mixture.
-    warnings
-        What is legal but odd in the scene, one line each (the run prints
-        them and records them in ``summary.json``).
-    """
-
-    data: dict[str, Any]
-    geometry: Any
-    mixture: Mixture
-    resolution: str = "default"
-    warnings: list[str] = dataclasses.field(default_factory=list)
-
-    @property
-    def name(self) -> str:
-        """Scene name."""
-        return self.data["scene"]["name"]
 
 
 # -- reading ------------------------------------------------------------------------------
@@ -411,7 +375,7 @@ def _segregation(data: dict[str, Any], mixture: Mixture) -> dict[str, Any] | Non
     sec = _section(data, "segregation")
     if sec.get("model", "fines_transport") == "none":
         return None
-    submodel = TransportModel.lookup(sec.get("model", "fines_transport"), "segregation.model")
+    submodel = SECTION_ROLES["segregation"].lookup(sec.get("model", "fines_transport"), "segregation.model")
     own = submodel.all_params()
     unknown = sorted(set(sec) - SEGREGATION_KEYS - set(own))
     if unknown:
@@ -588,11 +552,6 @@ def validate_geometry(data: dict[str, Any], resolution: str | None = None) -> tu
     geometry = _geometry(data, resolution, as_written=recorded is not None)
     check_cells(geometry, _check_fixed(data, "limits")["max_cells"])  # before any folder is made
     return geometry, resolution
-
-
-def is_discharge(resolved: dict[str, Any], geometry: Any) -> bool:
-    """True for a silo whose flow is solved (a discharge scene)."""
-    return isinstance(geometry, SiloGeometry) and resolved["flow"]["model"] == "navier_stokes"
 
 
 def _check_discharge(data: dict[str, Any]) -> dict[str, Any]:

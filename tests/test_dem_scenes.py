@@ -236,3 +236,23 @@ def test_slab_mass_scene_is_the_slab_material_in_the_mass_flow_hopper():
     assert mass.mixture == funnel.mixture
     assert mass.data["flow"]["outlet_velocity"] == funnel.data["flow"]["outlet_velocity"]
     assert mass.data["segregation"]["k_law_params"] == funnel.data["segregation"]["k_law_params"]
+
+
+def test_a_dem_discharge_scores_its_outlet_curve_against_the_dem_mean(tmp_path):
+    from fipyseg.discharge import compare_curves, read_outlet
+    from fipyseg.runner import run_scene
+
+    quiet = ["output.fields=false", "output.figures=false", "discharge.stop_fraction=0.2"]
+    summary = run_scene(load_scene("dem-slab-funnel", quiet, "coarse"), tmp_path / "run")
+    score = summary["dem_reference"]
+    assert score["file"] == reference_curve("dem-slab-funnel").name
+    expected = compare_curves(
+        read_outlet(tmp_path / "run" / "outlet.csv"), *read_curve(reference_curve("dem-slab-funnel"))
+    )
+    assert score["nrmse_percent"] == pytest.approx(expected["nrmse_percent"], rel=1e-4)  # outlet.csv rounds to 1e-6
+    assert score["warning"] is not None and 0.0 < score["coverage"]["fraction"] < 0.5
+    # the held-out curve does not ship: no score for dem-slab-mass
+    held_out = run_scene(
+        load_scene("dem-slab-mass", [*quiet[:2], "discharge.stop_fraction=0.05"], "coarse"), tmp_path / "m"
+    )
+    assert "dem_reference" not in held_out

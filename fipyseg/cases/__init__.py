@@ -9,11 +9,12 @@ subclassing :class:`Case` with a ``name``.
 """
 
 from . import cavity, column, discharge, hopper, level_set
-from .base import Case, case_presets, cases_for
+from .base import Case, Run, case_presets, cases_for
 from .column import segregation_time
 
 __all__ = [
     "Case",
+    "Run",
     "case_presets",
     "cases_for",
     "cavity",

@@ -13,18 +13,16 @@ A case's :meth:`Case.presets` are the scenes ``fipyseg run NAME`` knows.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
+from ..core.observers import Observer
 from ..core.registry import Registered
-
-if TYPE_CHECKING:
-    from ..core.observers import Observer
-    from ..core.submodel import Submodel
-    from ..core.sweep import SweepManager
-    from ..physics import FinesTransport
-    from ..runner import Run
-    from ..scene import Scene
+from ..core.scene import Scene
+from ..core.submodel import Submodel
+from ..core.sweep import SweepManager
+from ..physics import FinesTransport
 
 
 class Case(Registered, kind="case"):
@@ -71,6 +69,20 @@ class Case(Registered, kind="case"):
     def results(self, run: Run, stage: Path, figures: bool) -> dict[str, Any]:
         """Write the kind's result files (and figures) into ``stage``; return its summary entries."""
         return {}
+
+
+@dataclass
+class Run:
+    """A built run: mesh, manager and the observers that produce results."""
+
+    scene: Scene
+    manager: SweepManager
+    t_end: float
+    output_times: list[float]
+    species: FinesTransport | None
+    observers: dict[str, Observer] = field(default_factory=dict)
+    #: the kinds of run the scene is (:func:`fipyseg.cases.cases_for`), in their order
+    cases: list[Case] = field(default_factory=list)
 
 
 def cases_for(scene: Scene) -> list[Case]:

@@ -16,10 +16,10 @@ from .base import Case
 
 if TYPE_CHECKING:
     from ..core.observers import Observer
+    from ..core.scene import Scene
     from ..core.submodel import Submodel
     from ..physics import FinesTransport
-    from ..runner import Run
-    from ..scene import Scene
+    from .base import Run
 
 #: ``t_end = "auto"`` of the column, in exact segregation times H / q
 END_FACTOR = 1.5

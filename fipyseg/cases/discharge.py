@@ -15,16 +15,23 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..dem import dem_presets, reference_curve
+from ..geometry.shapes import SiloGeometry
 from ..silo import discharge_observers, discharge_presets, discharge_results, discharge_time_estimate
 from .base import Case
 
 if TYPE_CHECKING:
     from ..core.observers import Observer
+    from ..core.scene import Scene
     from ..core.submodel import Submodel
     from ..core.sweep import SweepManager
     from ..physics import FinesTransport
-    from ..runner import Run
-    from ..scene import Scene
+    from .base import Run
+
+
+def is_discharge(resolved: dict[str, Any], geometry: Any) -> bool:
+    """True for a silo whose flow is solved (a discharge scene)."""
+    return isinstance(geometry, SiloGeometry) and resolved["flow"]["model"] == "navier_stokes"
+
 
 #: ``t_end = "auto"`` of a discharge, in steady discharge times (fill volume over the outlet rate):
 #: the coarse funnel-flow silo needs 2.1, the default one more than 3 (its outlet draws air late on)
@@ -38,8 +45,6 @@ class SiloDischarge(Case, name="silo_discharge"):
 
     @classmethod
     def applies(cls, scene: Scene) -> bool:
-        from ..scene import is_discharge
-
         return is_discharge(scene.data, scene.geometry) and scene.name not in DemDischarge.presets()
 
     @classmethod
@@ -74,8 +79,6 @@ class DemDischarge(SiloDischarge, name="dem_discharge"):
 
     @classmethod
     def applies(cls, scene: Scene) -> bool:
-        from ..scene import is_discharge
-
         return is_discharge(scene.data, scene.geometry) and scene.name in cls.presets()
 
     @classmethod

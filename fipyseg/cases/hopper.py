@@ -8,8 +8,8 @@ from ..geometry import HopperSectorGeometry
 from .base import Case
 
 if TYPE_CHECKING:
+    from ..core.scene import Scene
     from ..physics import FinesTransport
-    from ..scene import Scene
 
 #: ``t_end = "auto"`` of a radial hopper flow, in residence times (interior volume over the flow rate)
 END_FACTOR = 2.0

@@ -11,25 +11,49 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from ..output import plot_cell_field
 from ..physics import ConservativeLevelSet
-from ..verification.level_set_cases import PERIODIC_FLOW_KINDS, level_set_results
+from ..verification.level_set_cases import interface_errors
 from .base import Case
 
 if TYPE_CHECKING:
+    from ..core.scene import Scene
     from ..physics import FinesTransport
-    from ..runner import Run
-    from ..scene import Scene
+    from .base import Run
 
 #: one period of an analytic flow on unstructured triangles, cell size 0.04 / 0.02 / 0.01 m
 #: (coarse / default / fine); the exact final phi is the initial one
 _TIME = {"t_end": "auto", "cfl": 0.8}
 
 
+#: the prescribed flows after whole periods of which the exact phi is the initial one
+PERIODIC_FLOW_KINDS = ("rotation", "single_vortex")
+
+
 def periodic(scene: Scene) -> bool:
     """True if the scene's flow is a prescribed periodic flow (``rotation``, ``single_vortex``)."""
     flow = scene.data["flow"]
     return flow.get("model") == "prescribed_flow" and flow.get("kind") in PERIODIC_FLOW_KINDS
+
+
+def level_set_results(run: Run, level_set: ConservativeLevelSet) -> dict[str, Any]:
+    """The summary entries of a finished level-set verification run.
+
+    The level set's diagnostics (conservation ledger, extremes of phi) and,
+    when the flow is periodic (``rotation``, ``single_vortex``), the errors
+    of :func:`interface_errors` against the initial phi, exact after whole
+    periods (``periods`` says how many were run).
+    """
+    out: dict[str, Any] = dict(level_set.diagnostics())
+    out["epsilon_factor"] = level_set.p["epsilon_factor"]
+    out["epsilon_mean_m"] = float(np.mean(level_set.epsilon))
+    flow = run.scene.data["flow"]
+    if flow.get("model") == "prescribed_flow" and flow.get("kind") in PERIODIC_FLOW_KINDS:
+        out["periods"] = run.manager.t / flow["period"]
+        out.update(interface_errors(run.manager.mesh.mesh, level_set.phi.value, level_set.phi_initial))
+    return out
 
 
 class LevelSetCase(Case, name="level_set"):

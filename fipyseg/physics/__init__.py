@@ -6,7 +6,7 @@ model, K law and diffusion model.
 
 from .domain import FixedDomain
 from .energy import GranularEnergy
-from .flow import LidDrivenCavity, NavierStokes, PressureBC, SlipBC, VelocityBC
+from .flow import NavierStokes, PressureBC, SlipBC, VelocityBC
 from .klaws import ConstantKLaw, InverseKLaw, InverseSquareKLaw, KLaw, LinearKLaw
 from .level_set import ConservativeLevelSet
 from .mixture import Mixture
@@ -43,7 +43,6 @@ __all__ = [
     "InverseKLaw",
     "InverseSquareKLaw",
     "KLaw",
-    "LidDrivenCavity",
     "LinearKLaw",
     "Mixture",
     "MuIRheology",

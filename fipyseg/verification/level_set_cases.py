@@ -30,19 +30,9 @@ The errors (:func:`interface_errors`):
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from ..physics.level_set import ConservativeLevelSet
-    from ..runner import Run
-
-#: scene presets that are level-set verification cases, with their flow kind
-LEVEL_SET_PRESETS: dict[str, str] = {"zalesak": "rotation", "vortex": "single_vortex"}
-
-#: flow kinds after whose period the exact phi is the initial phi
-PERIODIC_FLOW_KINDS = ("rotation", "single_vortex")
 
 
 def area_inside_contour(mesh: Any, phi: np.ndarray, level: float = 0.5) -> float:
@@ -95,21 +85,3 @@ def interface_errors(mesh: Any, phi: np.ndarray, phi_exact: np.ndarray) -> dict[
         "area_error_contour": abs(area_inside_contour(mesh, phi) - inside0) / inside0,
         "shape_error_l1": float(np.sum(np.abs(phi - exact) * vol)),
     }
-
-
-def level_set_results(run: Run, level_set: ConservativeLevelSet) -> dict[str, Any]:
-    """The summary entries of a finished level-set verification run.
-
-    The level set's diagnostics (conservation ledger, extremes of phi) and,
-    when the flow is periodic (``rotation``, ``single_vortex``), the errors
-    of :func:`interface_errors` against the initial phi, exact after whole
-    periods (``periods`` says how many were run).
-    """
-    out: dict[str, Any] = dict(level_set.diagnostics())
-    out["epsilon_factor"] = level_set.p["epsilon_factor"]
-    out["epsilon_mean_m"] = float(np.mean(level_set.epsilon))
-    flow = run.scene.data["flow"]
-    if flow.get("model") == "prescribed_flow" and flow.get("kind") in PERIODIC_FLOW_KINDS:
-        out["periods"] = run.manager.t / flow["period"]
-        out.update(interface_errors(run.manager.mesh.mesh, level_set.phi.value, level_set.phi_initial))
-    return out

@@ -46,8 +46,8 @@ import numpy as np
 from scipy.optimize import brentq
 
 if TYPE_CHECKING:
+    from ..core.scene import Scene
     from ..physics.percolation import PercolationModel
-    from ..scene import Scene
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ import fipy as fp
 import numpy as np
 import pytest
 
+from fipyseg.cases.cavity import ghia_re100_rms, ghia_re100_u_at
 from fipyseg.core.fields import FieldRegistry
 from fipyseg.core.submodel import Submodel
 from fipyseg.core.sweep import SweepManager, TimeControl
@@ -35,8 +36,6 @@ from fipyseg.physics.flow import (
     SlipBC,
     VelocityBC,
     beverloo_flow_rate,
-    ghia_re100_rms,
-    ghia_re100_u_at,
     nested_dissection,
 )
 from fipyseg.physics.level_set import ConservativeLevelSet

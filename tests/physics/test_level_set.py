@@ -16,13 +16,14 @@ from typing import Any
 import numpy as np
 import pytest
 
+from fipyseg.cases.level_set import level_set_results
 from fipyseg.core.fields import FieldRegistry
 from fipyseg.errors import SceneError
 from fipyseg.geometry import RectangleGeometry, make_mesh, preset_geometry
 from fipyseg.physics import ConservativeLevelSet, FixedDomain, PrescribedFlow
 from fipyseg.physics.level_set import slotted_disk_distance
 from fipyseg.scene import load_scene
-from fipyseg.verification.level_set_cases import area_inside_contour, interface_errors, level_set_results
+from fipyseg.verification.level_set_cases import area_inside_contour, interface_errors
 
 from .conftest import net_outflow
 

@@ -132,8 +132,8 @@ vertex velocities and tangential face derivatives),
 :mod:`~fipyseg.physics.flow.assembly` (the other named operators of the
 coupled system and their sum), :mod:`~fipyseg.physics.flow.ordering` (unknown ordering and the
 matrix pattern), :mod:`~fipyseg.physics.flow.solver` (the LU / GMRES solve
-policy), :mod:`~fipyseg.physics.flow.navier_stokes` (the submodel) and
-:mod:`~fipyseg.physics.flow.cavity` (the lid-driven cavity verification case).
+policy), :mod:`~fipyseg.physics.flow.navier_stokes` (the submodel). The lid-driven
+cavity, a verification case of it, is :mod:`fipyseg.cases.cavity`.
 """
 
 from .boundary import (
@@ -147,7 +147,6 @@ from .boundary import (
     VelocityBC,
     beverloo_flow_rate,
 )
-from .cavity import LidDrivenCavity, cavity_centerlines, centerline_profile, ghia_re100_rms, ghia_re100_u_at
 from .navier_stokes import NavierStokes
 from .ordering import SystemPattern, coupling_graph, nested_dissection
 
@@ -156,7 +155,6 @@ __all__ = [
     "BEVERLOO_K",
     "BoundaryCondition",
     "FaceSelector",
-    "LidDrivenCavity",
     "NavierStokes",
     "OutletDischarge",
     "PressureBC",
@@ -164,10 +162,6 @@ __all__ = [
     "SystemPattern",
     "VelocityBC",
     "beverloo_flow_rate",
-    "cavity_centerlines",
-    "centerline_profile",
     "coupling_graph",
-    "ghia_re100_rms",
-    "ghia_re100_u_at",
     "nested_dissection",
 ]
