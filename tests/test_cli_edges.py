@@ -196,3 +196,17 @@ def test_a_discharge_run_ends_with_the_unconverged_line(tmp_path, capsys, monkey
     assert main(["run", DISCHARGE, "--out", str(tmp_path / "d"), "--resolution", "coarse", "--no-progress"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[-2] == "flow updates: 3 of 570 left unconverged (worst residual 2.5x its tolerance, navier_stokes)"
+
+
+@pytest.mark.parametrize(
+    ("scene", "assignment", "words"),
+    [
+        ("short-funnel-r4.3-w0.20", "geometry.bin_width=1e300", ("geometry.bin_width", "(0, 1000] m")),
+        ("short-funnel-r4.3-w0.20", "geometry.cell_size=2000", ("geometry.cell_size", "(0, 1000] m")),
+        ("vortex", "geometry.x0=1e300", ("geometry.x0", "[-1000, 1000] m")),
+        ("zalesak", "geometry.center_y=-5e3", ("geometry.center_y", "[-1000, 1000] m")),
+    ],
+)
+def test_lengths_beyond_a_kilometre_are_refused_by_name(capsys, scene, assignment, words):
+    # beyond it a silo's outline loses its digits (an outlet of 12.5 mm in a bin of 1e300 m has the bin's corners)
+    _one_line_error(capsys, ["scenes", scene, "--set", assignment], *words)

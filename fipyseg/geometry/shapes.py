@@ -39,10 +39,21 @@ BOUNDARY_NAMES: tuple[str, ...] = ("outlet", "wall", "top", "axis")
 Point = tuple[float, float]
 
 
+#: the largest length a geometry takes (m): beyond it the arithmetic of its outline loses its digits
+MAX_LENGTH = 1e3
+
+
 def _require_positive(name: str, value: float, unit: str = "m") -> None:
     # ``not value > 0`` also rejects NaN, which ``value <= 0`` would let pass.
     if not value > 0 or not math.isfinite(value):
         raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
+    if unit == "m" and value > MAX_LENGTH:
+        raise ValueError(f"{name} must be in (0, {MAX_LENGTH:g}] m, got {value!r}")
+
+
+def _require_coordinate(name: str, value: float) -> None:
+    if not (math.isfinite(value) and abs(value) <= MAX_LENGTH):
+        raise ValueError(f"{name} must be in [-{MAX_LENGTH:g}, {MAX_LENGTH:g}] m, got {value!r}")
 
 
 def _require_fraction(name: str, value: float) -> None:
@@ -666,8 +677,7 @@ class RectangleGeometry:
         _require_positive("height", self.height)
         _require_positive("cell_size", self.cell_size)
         for name in ("x0", "y0"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} must be a finite number (m), got {getattr(self, name)!r}")
+            _require_coordinate(name, getattr(self, name))
 
     @property
     def axisymmetric(self) -> bool:
@@ -742,8 +752,7 @@ class DiskGeometry:
         _require_positive("radius", self.radius)
         _require_positive("cell_size", self.cell_size)
         for name in ("center_x", "center_y"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} must be a finite number (m), got {getattr(self, name)!r}")
+            _require_coordinate(name, getattr(self, name))
 
     @property
     def axisymmetric(self) -> bool:
