@@ -27,7 +27,7 @@ def build_segregation(scene: Scene) -> FinesTransport | None:
         k_law = KLaw.lookup(seg.pop("k_law"))(omega0=mixture.omega0, **seg.pop("k_law_params"))
     seg.pop("k_law_params", None)
     percolation = PercolationModel.lookup(seg.pop("percolation"))(
-        mixture=mixture, k_law=k_law, **seg.pop("percolation_params")
+        mixture=mixture, k_law=k_law, gravity=scene.gravity, **seg.pop("percolation_params")
     )
     diffusion = DiffusionModel.lookup(seg.pop("diffusion"))(mixture=mixture, **seg.pop("diffusion_params"))
     model = SECTION_ROLES["segregation"].lookup(seg.pop("model"))

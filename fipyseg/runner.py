@@ -104,7 +104,7 @@ def build_run(
         submodels,
         time_control,
         observers=list(observers.values()) + list(extra_observers or []),
-        context={"mixture": scene.mixture},
+        context={"mixture": scene.mixture, "gravity": scene.gravity},
     )
     return Run(scene, manager, t_end, output_times, species, observers, cases)
 

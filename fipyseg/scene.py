@@ -65,6 +65,15 @@ SCHEMA: dict[str, dict[str, Param]] = {
     "scene": {
         "name": Param("custom", str, doc="scene name"),
         "description": Param("", str, doc="one-line description"),
+        "gravity": Param(
+            9.81,
+            float,
+            0.0,
+            1e3,
+            unit="m/s^2",
+            doc="|g| (g points along -y): the flow's body force, the rheology's theta* and the void percolation, "
+            "unless flow.gravity or rheology.gravity sets its own",
+        ),
         "resolution": Param(
             None,
             str,

@@ -281,7 +281,12 @@ def discharge_time_estimate(scene: Any) -> float:
     elif mode == "beverloo":
         rho = scene.mixture.rho_bulk
         mass = beverloo_flow_rate(
-            width, scene.mixture.mean_diameter(), rho, flow["beverloo_c"], flow["beverloo_k"], flow["gravity"]
+            width,
+            scene.mixture.mean_diameter(),
+            rho,
+            flow["beverloo_c"],
+            flow["beverloo_k"],
+            scene.gravity if flow.get("gravity") is None else flow["gravity"],
         )
         rate = mass / rho
     elif mode == "velocity":

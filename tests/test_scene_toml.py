@@ -120,3 +120,26 @@ def test_dump_toml_round_trips_any_nested_data(data, header):
 def test_infinite_floats_round_trip():
     data = {"a": math.inf, "b": [-math.inf, 0.1, 1e-300]}
     assert tomllib.loads(dump_toml(data)) == data
+
+
+def test_the_scenes_gravity_reaches_the_flow_the_rheology_and_the_percolation(tmp_path):
+    from fipyseg.build import build_segregation
+    from fipyseg.physics import ArtoniRheology, NavierStokes
+    from fipyseg.runner import build_run
+
+    base = ["segregation.percolation=christakis", "output.fields=false", "output.figures=false"]
+    scene = load_scene("short-funnel-r4.3-w0.20", [*base, "scene.gravity=4.0"], "coarse")
+    run = build_run(scene, tmp_path / "g4")
+    flow = next(sm for sm in run.manager.submodels if isinstance(sm, NavierStokes))
+    rheology = next(sm for sm in run.manager.submodels if isinstance(sm, ArtoniRheology))
+    assert flow.p["gravity"] == rheology.p["gravity"] == 4.0
+    assert build_segregation(scene).percolation.gravity == 4.0
+    # a section's own value wins for that section only
+    own = load_scene("short-funnel-r4.3-w0.20", [*base, "scene.gravity=4.0", "flow.gravity=3.0"], "coarse")
+    run = build_run(own, tmp_path / "g3")
+    flow = next(sm for sm in run.manager.submodels if isinstance(sm, NavierStokes))
+    rheology = next(sm for sm in run.manager.submodels if isinstance(sm, ArtoniRheology))
+    assert (flow.p["gravity"], rheology.p["gravity"]) == (3.0, 4.0)
+    # the default scene says 9.81 once, in [scene]
+    text = dump_toml(load_scene("short-funnel-r4.3-w0.20").data)
+    assert text.count("gravity = ") == 1 and "gravity = 9.81" in text

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..physics.mixture import Mixture
+from .submodel import STANDARD_GRAVITY
 
 
 @dataclass
@@ -36,3 +37,8 @@ class Scene:
     def name(self) -> str:
         """Scene name."""
         return self.data["scene"]["name"]
+
+    @property
+    def gravity(self) -> float:
+        """|g| of the scene (m/s^2; g points along -y): ``scene.gravity``."""
+        return float(self.data["scene"].get("gravity", STANDARD_GRAVITY))

@@ -32,6 +32,9 @@ import numpy as np
 from .fields import FieldRegistry
 from .registry import Registered
 
+#: |g| (m/s^2) where a scene gives none (g points along -y)
+STANDARD_GRAVITY = 9.81
+
 
 def fraction_bounds_problem(name: str, values: np.ndarray, tolerance: float) -> str | None:
     """Why a fraction field (in [0, 1]) is unacceptable, or ``None``: not finite, or outside by > ``tolerance``."""
@@ -78,6 +81,17 @@ class Submodel(Registered, kind="submodel"):
         """
         self.mesh = mesh
         self.fields = fields
+        self.context = context or {}
+
+    def scene_gravity(self) -> float:
+        """|g| (m/s^2) of the scene (``scene.gravity``, in the context), :data:`STANDARD_GRAVITY` without one."""
+        return float(getattr(self, "context", {}).get("gravity", STANDARD_GRAVITY))
+
+    def gravity_param(self, key: str = "gravity") -> float:
+        """The submodel's own ``key`` parameter (m/s^2) if given, else the scene's gravity; stored in ``p``."""
+        if self.p.get(key) is None:
+            self.p[key] = self.scene_gravity()
+        return float(self.p[key])
 
     def link(self) -> None:
         """Build equations once every submodel has provided its fields."""

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-GRAVITY = 9.81  # m/s^2, magnitude of g; g points along -y
+from ..core.submodel import STANDARD_GRAVITY
+
+#: |g| (m/s^2) where a scene gives none; g points along -y
+GRAVITY = STANDARD_GRAVITY
 
 
 @dataclass(frozen=True)

@@ -36,8 +36,9 @@ class PercolationModel(Registered, kind="percolation model"):
     #: False: percolation also acts where the bulk does not shear.
     needs_shear: ClassVar[bool] = True
 
-    def __init__(self, *, mixture: Mixture, k_law: KLaw | None = None, **params: Any) -> None:
+    def __init__(self, *, mixture: Mixture, k_law: KLaw | None = None, gravity: float = GRAVITY, **params: Any) -> None:
         self.mixture = mixture
+        self.gravity = float(gravity)  # |g| (m/s^2), the scene's
         if self.uses_k_law and k_law is None:
             raise ValueError(f"percolation model {self.name!r} needs a K law")
         self.k_law = k_law
@@ -99,7 +100,7 @@ class ChristakisPercolation(PercolationModel, name="christakis"):
 
     def rate(self, omega: np.ndarray, shear_rate: np.ndarray) -> np.ndarray:
         m = self.mixture
-        q = self.c_p * np.sqrt(GRAVITY * m.d_fine) * max(0.0, 1.0 - self.r_c * m.d_fine / m.d_coarse)
+        q = self.c_p * np.sqrt(self.gravity * m.d_fine) * max(0.0, 1.0 - self.r_c * m.d_fine / m.d_coarse)
         return np.full_like(np.asarray(omega, dtype=float), q)
 
 

@@ -40,7 +40,7 @@ from ..core.fields import FieldRegistry
 from ..core.registry import Param
 from ..core.submodel import Submodel
 from ..errors import SceneError
-from .mixture import GRAVITY, Mixture
+from .mixture import Mixture
 
 #: dynamic viscosity of air at room temperature (Pa s)
 AIR_VISCOSITY = 1.8e-5
@@ -229,7 +229,7 @@ class ArtoniRheology(Rheology, name="artoni"):
     params = {
         "eta0": Param(0.2, float, 0.0, None, open_low=True, unit="1/s", doc="eta0 of eq. (5) (1/s)"),
         "k_theta": Param(100.0, float, 0.0, None, unit="-", doc="theta* = k_theta g dbar (-)"),
-        "gravity": Param(GRAVITY, float, 0.0, None, unit="m/s^2", doc="|g| in theta* (m/s^2)"),
+        "gravity": Param(None, float, 0.0, None, unit="m/s^2", doc="|g| in theta* (default: the scene's)"),
         "eta_max": Param(1e5, float, 0.0, None, open_low=True, unit="Pa s", doc="cap of eta_g (Pa s)"),
         "theta_min": Param(1e-6, float, 0.0, None, open_low=True, unit="m^2/s^2", doc="floor of theta (m^2/s^2)"),
         "cap": Param("smooth", str, choices=("smooth", "hard"), doc="harmonic blend with eta_max, or a clip"),
@@ -263,6 +263,7 @@ class ArtoniRheology(Rheology, name="artoni"):
 
     def setup(self, mesh: Any, fields: FieldRegistry, context: dict[str, Any]) -> None:
         super().setup(mesh, fields, context)
+        self.gravity_param()
         mix = self.require_mixture()
         self.rho_g = float(mix.rho_bulk)
         if "mean_diameter" in self.provides:

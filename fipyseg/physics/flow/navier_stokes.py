@@ -72,7 +72,9 @@ class NavierStokes(FlowModel, name="navier_stokes"):
         "inertia": Param(False, bool, doc="include rho u.grad u (False: Stokes flow)"),
         "density": Param(1.0, float, 0.0, None, open_low=True, unit="kg/m^3", doc="rho without a density field"),
         "viscosity": Param(1.0, float, 0.0, None, open_low=True, unit="Pa s", doc="eta without a viscosity field"),
-        "gravity": Param(9.81, float, 0.0, None, unit="m/s^2", doc="|g|; g points along -y"),
+        "gravity": Param(
+            None, float, 0.0, None, unit="m/s^2", doc="|g|, g along -y (default: the scene's, scene.gravity)"
+        ),
         "slip_length": Param(0.0, float, 0.0, None, unit="m", doc="Navier slip length of the 'wall' boundary"),
         "air_wall": Param(
             "free_slip",
@@ -169,6 +171,7 @@ class NavierStokes(FlowModel, name="navier_stokes"):
     # -- set-up -------------------------------------------------------------------------
     def setup(self, mesh: Any, fields: FieldRegistry, context: dict[str, Any]) -> None:
         super().setup(mesh, fields, context)
+        self.gravity_param()
         m = mesh.mesh
         self.axisymmetric = bool(getattr(mesh, "axisymmetric", False))
         self.mixture = context.get("mixture") if context else None
