@@ -180,8 +180,8 @@ def test_the_extension_api_is_importable_from_the_top_package():
 
 
 def test_the_example_plugin_gives_a_k_law_and_a_percolation_model(tmp_path):
-    example = Path(__file__).resolve().parents[1] / "examples" / "plugins" / "power_k_law.py"
-    for assignment in ("segregation.k_law=power_fines", "segregation.percolation=fan_squared"):
+    example = Path(__file__).resolve().parents[1] / "examples" / "plugins" / "my_models.py"
+    for assignment in ("segregation.k_law=saturating_k", "segregation.percolation=fan_squared"):
         shown = fipyseg("scenes", "sheared-column", "--plugin", str(example), "--set", assignment, cwd=tmp_path)
         assert shown.returncode == 0, shown.stderr
         assert assignment.split("=")[1] in shown.stdout

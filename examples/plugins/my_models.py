@@ -2,10 +2,10 @@
 
 Nothing here is part of fipyseg. Load it and pick its classes by name::
 
-    fipyseg run sheared-column --plugin examples/plugins/power_k_law.py \\
-        --set segregation.k_law=power_fines --set segregation.k_law_params.p=2 --out DIR
+    fipyseg run sheared-column --plugin examples/plugins/my_models.py \\
+        --set segregation.k_law=saturating_k --set segregation.k_law_params.omega_s=0.1 --out DIR
 
-or list it in a scene file, ``[plugins] load = ["power_k_law.py"]`` (relative
+or list it in a scene file, ``[plugins] load = ["my_models.py"]`` (relative
 to the scene file). Without the plugin the names are refused (exit 2).
 """
 
@@ -16,17 +16,17 @@ import numpy as np
 from fipyseg import KLaw, Param, PercolationModel
 
 
-class PowerKLaw(KLaw, name="power_fines"):
-    """K = k0 (1 - omega)^p (dimensionless): weaker percolation where the mixture is rich in fines."""
+class SaturatingKLaw(KLaw, name="saturating_k"):
+    """K = k0 / (1 + omega / omega_s) (dimensionless): percolation that weakens as the mixture fills with fines."""
 
-    description = "K = k0 (1 - omega)^p"
+    description = "K = k0 / (1 + omega / omega_s)"
     params = {
         "k0": Param(-3.9, float, -1e3, 0.0, doc="K at omega = 0 (-)"),
-        "p": Param(1.0, float, 0.0, 10.0, doc="exponent (-)"),
+        "omega_s": Param(0.2, float, 0.0, 10.0, open_low=True, doc="fines fraction at which K has halved (-)"),
     }
 
     def raw(self, omega: np.ndarray) -> np.ndarray:
-        return self.k0 * (1.0 - omega) ** self.p
+        return self.k0 / (1.0 + omega / self.omega_s)
 
 
 class SquaredFanPercolation(PercolationModel, name="fan_squared"):
