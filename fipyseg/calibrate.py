@@ -389,7 +389,7 @@ def inspect_case(case: CalibrationCase) -> _CaseInfo:
     """
     import numpy as np
 
-    from .discharge import read_curve
+    from .analysis.curves import read_curve
     from .scene import is_discharge, load_scene
 
     for text in case.assignments:
@@ -428,7 +428,7 @@ def k_label(K: float) -> str:
 
 def outlet_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """The outlet curve of a finished discharge run: sample midpoints (-) and normalised fines (-)."""
-    from .discharge import read_outlet, sample_midpoints
+    from .analysis.curves import read_outlet, sample_midpoints
 
     try:
         rows = read_outlet(Path(run_dir) / "outlet.csv")
@@ -445,7 +445,7 @@ def evaluate(case: CalibrationCase, K: float, run_dir: Path, reference: tuple[np
     A run that fails (no convergence, nothing discharged) is returned with
     ``nrmse = None`` and the reason in ``error``.
     """
-    from .discharge import nrmse
+    from .analysis.curves import nrmse
     from .runner import run_scene
     from .scene import load_scene
 
@@ -502,7 +502,7 @@ def calibrate_case(
     """
     from scipy.optimize import minimize_scalar
 
-    from .discharge import compare_curves, read_outlet
+    from .analysis.curves import compare_curves, read_outlet
 
     lo, hi = check_bounds(bounds)
     check_settings(xtol, max_evaluations, None)
@@ -870,7 +870,7 @@ def _figures(out: Path, results: Sequence[CaseResult], corr: Correlation | None,
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from .discharge import read_curve
+    from .analysis.curves import read_curve
     from .output import plot_outlet_curve
 
     figs = out / "figures"

@@ -320,7 +320,7 @@ def discharge_line(summary: dict[str, Any]) -> str:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from .discharge import compare_curves, read_curve, read_outlet
+    from .analysis.curves import compare_curves, read_curve, read_outlet
     from .output import json_text
 
     outlet = args.run_dir / "outlet.csv"

@@ -304,7 +304,8 @@ def discharge_time_estimate(scene: Any) -> float:
 
 def discharge_results(run: Any, stage: Any, figures: bool) -> dict[str, Any]:
     """Write ``outlet.csv`` (and the per-step ``outlet_history.csv``), the figures; return summary entries."""
-    from .discharge import sample_midpoints, summary_of_samples, wall_fines_ratio
+    from .analysis.curves import sample_midpoints, summary_of_samples
+    from .discharge import wall_fines_ratio
     from .physics import ConservativeLevelSet
 
     obs = run.observers

@@ -314,7 +314,7 @@ def _number(value: Any) -> float | None:
 
 def _full_samples(path: Path) -> list[tuple[float, float]]:
     """The outlet samples of ``outlet.csv`` without the last one if the run's stop cut it short."""
-    from ..discharge import read_outlet, sample_midpoints
+    from .curves import read_outlet, sample_midpoints
 
     rows = read_outlet(path)
     if not rows:

@@ -95,7 +95,7 @@ class DemDischarge(SiloDischarge, name="dem_discharge"):
 
     def results(self, run: Run, stage: Path, figures: bool) -> dict[str, Any]:
         """The discharge's results, and ``dem_reference``: the outlet curve against the DEM mean where it ships."""
-        from ..discharge import compare_curves, read_curve
+        from ..analysis.curves import compare_curves, read_curve
 
         out = super().results(run, stage, figures)
         path = self.reference()
