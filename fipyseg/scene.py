@@ -59,6 +59,9 @@ GEOMETRY_KINDS: dict[str, type] = {
     "disk": DiskGeometry,
 }
 
+#: the shortest time step a scene may ask for (s)
+SHORTEST_STEP = 1e-12
+
 #: Fixed sections: key -> Param. Dynamic parts (submodel parameters) are
 #: validated by the registered class they belong to.
 SCHEMA: dict[str, dict[str, Param]] = {
@@ -90,7 +93,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
     },
     "time": {
         "t_end": Param("auto", str, doc="end time (s), or 'auto'"),
-        "dt": Param(None, float, 0.0, None, open_low=True, unit="s", doc="first/fixed time step"),
+        # steps below SHORTEST_STEP (s) are refused: 1/dt would overflow the transient terms' arithmetic
+        "dt": Param(None, float, SHORTEST_STEP, None, unit="s", doc="first/fixed time step"),
         "cfl": Param(0.5, float, 0.0, 1e3, open_low=True, doc="target CFL number"),
         "adaptive": Param(True, bool, doc="adapt dt to CFL and sweep count"),
         "max_sweeps": Param(40, int, 1, 1000, doc="sweeps per step before a step fails"),
@@ -101,8 +105,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
             1000,
             doc="sweeps per step above which dt shrinks (default 8; 12 with a limited advection of the fines)",
         ),
-        "dt_min": Param(1e-9, float, 0.0, None, open_low=True, unit="s", doc="smallest adaptive step"),
-        "dt_max": Param(None, float, 0.0, None, open_low=True, unit="s", doc="largest adaptive step"),
+        "dt_min": Param(1e-9, float, SHORTEST_STEP, None, unit="s", doc="smallest adaptive step"),
+        "dt_max": Param(None, float, SHORTEST_STEP, None, unit="s", doc="largest adaptive step"),
         "coupling": Param(
             "monolithic", str, choices=("monolithic", "staged"), doc="sweep all submodels together, or stage by stage"
         ),

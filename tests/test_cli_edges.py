@@ -210,3 +210,9 @@ def test_a_discharge_run_ends_with_the_unconverged_line(tmp_path, capsys, monkey
 def test_lengths_beyond_a_kilometre_are_refused_by_name(capsys, scene, assignment, words):
     # beyond it a silo's outline loses its digits (an outlet of 12.5 mm in a bin of 1e300 m has the bin's corners)
     _one_line_error(capsys, ["scenes", scene, "--set", assignment], *words)
+
+
+@pytest.mark.parametrize("key", ["time.dt", "time.dt_min", "time.dt_max"])
+def test_steps_below_a_picosecond_are_refused_by_name(capsys, key):
+    # a step of 1e-300 s overflowed the transient terms' arithmetic (1/dt) in the first sweep
+    _one_line_error(capsys, ["scenes", "sheared-column", "--set", f"{key}=1e-300"], key, "[1e-12, inf) s")
