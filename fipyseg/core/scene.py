@@ -40,5 +40,5 @@ class Scene:
 
     @property
     def gravity(self) -> float:
-        """|g| of the scene (m/s^2; g points along -y): ``scene.gravity``."""
+        """``|g|`` of the scene (m/s^2; g points along -y): ``scene.gravity``."""
         return float(self.data["scene"].get("gravity", STANDARD_GRAVITY))

@@ -32,7 +32,7 @@ import numpy as np
 from .fields import FieldRegistry
 from .registry import Registered
 
-#: |g| (m/s^2) where a scene gives none (g points along -y)
+#: ``|g|`` (m/s^2) where a scene gives none (g points along -y)
 STANDARD_GRAVITY = 9.81
 
 
@@ -84,7 +84,7 @@ class Submodel(Registered, kind="submodel"):
         self.context = context or {}
 
     def scene_gravity(self) -> float:
-        """|g| (m/s^2) of the scene (``scene.gravity``, in the context), :data:`STANDARD_GRAVITY` without one."""
+        """``|g|`` (m/s^2) of the scene (``scene.gravity``, in the context), :data:`STANDARD_GRAVITY` without one."""
         return float(getattr(self, "context", {}).get("gravity", STANDARD_GRAVITY))
 
     def gravity_param(self, key: str = "gravity") -> float:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from ..core.submodel import STANDARD_GRAVITY
 
-#: |g| (m/s^2) where a scene gives none; g points along -y
+#: ``|g|`` (m/s^2) where a scene gives none; g points along -y
 GRAVITY = STANDARD_GRAVITY
 
 
