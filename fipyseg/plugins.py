@@ -129,7 +129,9 @@ def load_entry_points() -> None:
 
 def assignment(specs: Sequence[str]) -> str:
     """The ``--set`` assignment that adds ``specs`` (absolute) to a scene's plugins."""
-    quoted = ", ".join('"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"' for s in specs)
+    import tomli_w
+
+    quoted = ", ".join(tomli_w.dumps({"v": spec}).partition("=")[2].strip() for spec in specs)
     return f"{'.'.join(SCENE_KEY)}=[{quoted}]"
 
 
