@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .build import build_submodels
-from .cases import Run, cases_for
+from .cases import Case, Run, cases_for
 from .core.observers import CheckpointObserver, ConservationObserver, Observer, ProgressObserver
 from .core.submodel import Submodel
 from .core.sweep import DEFAULT_TARGET_SWEEPS, SweepManager, TimeControl, read_checkpoint
@@ -35,12 +35,15 @@ def check_output_dir(out: Path, overwrite: bool) -> Path:
     return check_target(out, overwrite)
 
 
-def resolve_t_end(scene: Scene, species: FinesTransport | None) -> float:
-    """End time (s): given, or for ``"auto"`` the rule of the first case of the scene that has one."""
+def resolve_t_end(scene: Scene, species: FinesTransport | None, cases: list[Case] | None = None) -> float:
+    """End time (s): given, or for ``"auto"`` the rule of the first of the scene's ``cases`` that has one.
+
+    ``cases``: :func:`~fipyseg.cases.cases_for` of the scene (built here when not given).
+    """
     t_end = scene.data["time"]["t_end"]
     if t_end != "auto":
         return float(t_end)
-    for case in cases_for(scene):
+    for case in cases if cases is not None else cases_for(scene):
         t = case.end_time(species)
         if t is not None:
             return t
@@ -61,7 +64,8 @@ def build_run(
     workdir = Path(workdir)
     submodels = build_submodels(scene)
     species = next((s for s in submodels if isinstance(s, FinesTransport)), None)
-    t_end = resolve_t_end(scene, species)  # before meshing: a bad scene fails fast
+    cases = cases_for(scene)
+    t_end = resolve_t_end(scene, species, cases)  # before meshing: a bad scene fails fast
     workdir.mkdir(parents=True, exist_ok=True)
     silo = make_mesh(scene.geometry, workdir, max_cells=scene.data.get("limits", {}).get("max_cells"))
     tc = scene.data["time"]
@@ -81,7 +85,6 @@ def build_run(
         flow_sweeps=tc["flow_sweeps"],
         flow_interval=tc["flow_interval"],
     )
-    cases = cases_for(scene)
     observers: dict[str, Observer] = {}
     if species is not None:
         observers["fines"] = ConservationObserver("fines", species.fines_balance)

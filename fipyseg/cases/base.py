@@ -86,9 +86,14 @@ class Run:
 
 
 def cases_for(scene: Scene) -> list[Case]:
-    """The registered cases that apply to ``scene``, in :attr:`Case.order`, built for it."""
-    kinds = sorted((c for c in Case.registered().values() if c.applies(scene)), key=lambda c: (c.order, c.name))
-    return [kind(scene) for kind in kinds]
+    """The registered cases that apply to ``scene``, in :attr:`Case.order`, built for it.
+
+    Where a case and a subclass of it both apply, the subclass (the more
+    specific kind) replaces it.
+    """
+    applying = [c for c in Case.registered().values() if c.applies(scene)]
+    kinds = [c for c in applying if not any(o is not c and issubclass(o, c) for o in applying)]
+    return [kind(scene) for kind in sorted(kinds, key=lambda c: (c.order, c.name))]
 
 
 def case_presets() -> dict[str, dict[str, Any]]:

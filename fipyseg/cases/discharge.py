@@ -45,7 +45,7 @@ class SiloDischarge(Case, name="silo_discharge"):
 
     @classmethod
     def applies(cls, scene: Scene) -> bool:
-        return is_discharge(scene.data, scene.geometry) and scene.name not in DemDischarge.presets()
+        return is_discharge(scene.data, scene.geometry)
 
     @classmethod
     def presets(cls) -> dict[str, dict[str, Any]]:
@@ -73,7 +73,10 @@ class SiloDischarge(Case, name="silo_discharge"):
 
 
 class DemDischarge(SiloDischarge, name="dem_discharge"):
-    """A discharge of a DEM study's silo and mixture; its outlet curve against the DEM mean where it ships."""
+    """A discharge of a DEM study's silo and mixture; its outlet curve against the DEM mean where it ships.
+
+    It replaces :class:`SiloDischarge` for the scenes it applies to (:func:`~fipyseg.cases.base.cases_for`).
+    """
 
     order = 60
 
