@@ -334,9 +334,8 @@ class ConservativeLevelSet(DomainModel, name="conservative_level_set"):
         self.newton_iterations_max = 0  # most Newton iterations a re-initialisation pseudo-step took
         self.last_substeps = 1  # advection sub-steps of the last sweep
         # Courant numbers summed over the accepted steps since the last re-initialisation (a measure, in
-        # cells, of how far advection has moved the profile), and this step's
+        # cells, of how far advection has moved the profile)
         self.motion = 0.0
-        self._step_motion = 0.0
         self._step_reinit = False
         self.reinit_skipped = 0  # due re-initialisations skipped because nothing had moved
         self.phi_min_run = float(self.phi_initial.min())  # extremes over every accepted step
@@ -545,12 +544,11 @@ class ConservativeLevelSet(DomainModel, name="conservative_level_set"):
         for _ in range(n):
             new = self.advect(new, dt / n, 1.0 / n)
         self.last_substeps = n
-        self._step_motion = dt * self._courant_rate()
         self._step_reinit = False
         if (self.steps + 1) % self.p["reinit_every"] == 0:
             # re-initialisation repairs what advection did to the profile; with nothing moved it would
             # only act on the profile's own discretisation error and move a bed at rest
-            if self.motion + self._step_motion >= self.p["reinit_min_motion"]:
+            if self.motion + dt * self._courant_rate() >= self.p["reinit_min_motion"]:
                 new = self.reinitialise(new, self.p["reinit_steps"], dt)
                 self._step_reinit = True
         self.phi.setValue(new)
@@ -576,7 +574,7 @@ class ConservativeLevelSet(DomainModel, name="conservative_level_set"):
         if self._step_reinit:
             self.motion = 0.0
         else:
-            self.motion += self._step_motion
+            self.motion += dt * self._courant_rate()
             if self.steps % self.p["reinit_every"] == 0:
                 self.reinit_skipped += 1
         phi = np.asarray(self.phi.value)
