@@ -28,15 +28,6 @@ LINT_PATHS := $(wildcard fipyseg tests examples bench)
 
 MPI_APT_PACKAGES := libopenmpi-dev libopenblas-dev openmpi-bin
 
-# Sequential MUMPS for the flow's sparse LU (2-3x faster than SuperLU): Debian's packages, and a
-# small C interface compiled against them into the venv. Without it the flow uses SuperLU.
-# OpenBLAS matters: with the reference BLAS, MUMPS is slower than SuperLU.
-MUMPS_LIB := $(VENV)/lib/libfipyseg_mumps.so
-MUMPS_SRC := fipyseg/physics/mumps_shim.c
-MUMPS_HEADER ?= /usr/include/dmumps_c.h
-MUMPS_CFLAGS ?= -I/usr/include/mumps_seq
-MUMPS_LDLIBS ?= -ldmumps_seq -lmumps_common_seq -lpord_seq -lmpiseq_seq
-MUMPS_APT_PACKAGES := libmumps-seq-dev libopenblas0-pthread
 APT_INSTALL := DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends
 
 .PHONY: help run test test-fast lint bench docs stress-docs petsc clean distclean
@@ -69,35 +60,19 @@ $(STAMP): setup.cfg pyproject.toml
 	@$(PIP) install -qq -e '.[dev]'
 	@touch $@
 
-# Never fails: without MUMPS (no apt-get, not root, no compiler) it says so and SuperLU is used.
-$(MUMPS_LIB): $(MUMPS_SRC) | $(STAMP)
-	@if [ ! -f $(MUMPS_HEADER) ] && command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" -eq 0 ]; then \
-	  echo "Installing $(MUMPS_APT_PACKAGES) with apt-get (the flow's sparse LU)"; \
-	  $(APT_INSTALL) -qq $(MUMPS_APT_PACKAGES) >/dev/null 2>&1 || \
-	    { apt-get update -qq && $(APT_INSTALL) -qq $(MUMPS_APT_PACKAGES) >/dev/null; } || true; \
-	fi
-	@if [ ! -f $(MUMPS_HEADER) ]; then \
-	  echo "note: MUMPS not found ($(MUMPS_HEADER)); the flow uses SciPy's SuperLU, 2-3x slower." >&2; \
-	  echo "      Debian/Ubuntu, as root: apt-get install $(MUMPS_APT_PACKAGES); then make again." >&2; \
-	elif $(CC) -O2 -shared -fPIC $(MUMPS_CFLAGS) $(MUMPS_SRC) -o $@.tmp $(MUMPS_LDLIBS); then \
-	  mv $@.tmp $@; echo "Built $@ (MUMPS for the flow's sparse LU)"; \
-	else \
-	  rm -f $@.tmp; echo "note: $(MUMPS_SRC) did not compile; the flow uses SciPy's SuperLU." >&2; \
-	fi
-
-run: $(STAMP) $(MUMPS_LIB)
+run: $(STAMP)
 	$(BIN)/fipyseg run $(SCENE) --out $(OUT) --resolution $(RESOLUTION)
 
-test: $(STAMP) $(MUMPS_LIB)
+test: $(STAMP)
 	$(BIN)/python -m pytest -q --durations=25 $(PYTEST_ARGS)
 
-test-fast: $(STAMP) $(MUMPS_LIB)
+test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q --durations=25 -m "not slow" $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check $(LINT_PATHS)
 
-bench: $(STAMP) $(MUMPS_LIB)
+bench: $(STAMP)
 	@if [ -f bench/run_all.py ]; then \
 	  $(BIN)/python bench/run_all.py; \
 	else \
@@ -117,7 +92,7 @@ docs: $(DOCS_STAMP)
 # copied whatever the outcome (it says which cases did not meet their expectation), then the
 # command's exit status is passed on.
 STRESS_OUT ?= build/stress
-stress-docs: $(STAMP) $(MUMPS_LIB)
+stress-docs: $(STAMP)
 	@mkdir -p docs/generated
 	@status=0; $(BIN)/fipyseg stress --out $(STRESS_OUT) --resolution coarse --no-progress --overwrite || status=$$?; \
 	  cp $(STRESS_OUT)/stress_table.rst docs/generated/stress_table.inc && \

@@ -35,7 +35,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_species import _load_average, command_line, machine_info, machine_lines, publish  # noqa: E402
 
-from fipyseg.physics import mumps  # noqa: E402
 from fipyseg.physics.flow import NavierStokes  # noqa: E402
 from fipyseg.runner import build_run, run_scene  # noqa: E402
 from fipyseg.scene import load_scene  # noqa: E402
@@ -73,13 +72,11 @@ def _timed_build(timings: dict[str, float], info: dict[str, str]) -> Any:
 
 
 def flow_solver(run: Any) -> str:
-    """Which sparse LU the run's flow uses (and, for MUMPS, the system BLAS it is linked to)."""
+    """Which direct solver factorises the run's flow system, and its library."""
+    from fipyseg.solvers import BACKENDS
+
     ns = next(sm for sm in run.manager.submodels if isinstance(sm, NavierStokes))
-    if not ns.use_mumps:
-        return "SciPy's SuperLU"
-    blas = Path("/usr/lib/x86_64-linux-gnu/libblas.so.3")
-    linked = f", BLAS {blas.resolve()}" if blas.exists() else ""
-    return f"MUMPS {mumps.version()} (sequential{linked})"
+    return BACKENDS[ns.backend].version()
 
 
 def measure_once(

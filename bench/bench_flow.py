@@ -70,7 +70,7 @@ SECTION_HEADING = "## Flow solver sweep (bench/bench_flow.py)"
 DEFAULT_PRESETS = ("short-funnel", "short-mass")
 DEFAULT_SIZES = (5000, 10000, 20000, 80000)
 SCALING_PRESET = "short-funnel"
-SOLVER_PARAMS: dict[str, Any] = {"outlet_velocity": 0.01, "slip_length": 0.002}
+SOLVER_PARAMS: dict[str, Any] = {"outlet_velocity": 0.01, "slip_length": 0.002, "linear_solver": "superlu"}
 #: the solver before this benchmark (commit 6873782: COLAMD with partial pivoting, no reuse of
 #: the factors, least-squares operators rebuilt per sweep, no corrections on triangles), same scene
 #: and meshes, measured by hand on the machine below on 2026-12-12 (median of 2 sweeps; a 2-core VM
@@ -214,7 +214,7 @@ def lu_probe(ns: NavierStokes, blocks: list, rhs: np.ndarray, with_colamd: bool)
             ns.p["lu_ordering"] = ordering
             gc.collect()
             ns._solve(blocks, rhs)
-            lu = ns._lu
+            lu = ns._lu.lu  # SuperLU's factors (SOLVER_PARAMS asks for it)
             out[ordering] = {"factorisation_s": ns.last_lu_time, "fill": (lu.L.nnz + lu.U.nnz) / nnz}
     finally:
         ns.p.update(saved)

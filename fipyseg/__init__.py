@@ -9,12 +9,15 @@ The pieces, in the direction data flows:
   SweepManager and observers;
 - :mod:`fipyseg.physics`: the submodels (fines transport with percolation,
   prescribed flows, fixed domain, Navier-Stokes) and their closures;
+- :mod:`fipyseg.solvers`: the linear solvers every equation solves through;
 - :mod:`fipyseg.runner` and :mod:`fipyseg.cli`: runs, results, checkpoints.
 
 The extension API (``from fipyseg import KLaw, PercolationModel,
-DiffusionModel, Rheology, Submodel, FlowModel, Case, Param, Observer``): subclass
-a role's class with a ``name`` and a scene picks it by that name; from the
-command line, ``--plugin FILE.py`` loads such classes (:mod:`fipyseg.plugins`).
+DiffusionModel, Rheology, Submodel, FlowModel, OutletLaw, Case, Param,
+Observer``): subclass a role's class with a ``name`` and a scene picks it by
+that name; from the command line, ``--plugin FILE.py`` loads such classes
+(:mod:`fipyseg.plugins`). A direct linear solver is a
+:class:`~fipyseg.solvers.DirectSolver` given to ``register_backend``.
 """
 
 from importlib import metadata
@@ -39,6 +42,9 @@ _EXTENSION_API = {
     "PercolationModel": "fipyseg.physics.percolation",
     "DiffusionModel": "fipyseg.physics.percolation",
     "Rheology": "fipyseg.physics.rheology",
+    "OutletLaw": "fipyseg.physics.flow.outlet",
+    "DirectSolver": "fipyseg.solvers.base",
+    "register_backend": "fipyseg.solvers.base",
     "load_plugin": "fipyseg.plugins",
 }
 

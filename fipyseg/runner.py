@@ -26,6 +26,7 @@ from .outdir import check_target, new_stage, publish, remove_stage, resolve_targ
 from .output import FieldWriter, plot_cell_field, write_json
 from .physics import FinesTransport
 from .scene import Scene, dump_toml, load_scene
+from .solvers import SolverService
 
 CHECKPOINT = "checkpoint.npz"
 
@@ -107,7 +108,11 @@ def build_run(
         submodels,
         time_control,
         observers=list(observers.values()) + list(extra_observers or []),
-        context={"mixture": scene.mixture, "gravity": scene.gravity},
+        context={
+            "mixture": scene.mixture,
+            "gravity": scene.gravity,
+            "solvers": SolverService.from_section(scene.data["solver"]),
+        },
     )
     return Run(scene, manager, t_end, output_times, species, observers, cases)
 
@@ -135,6 +140,7 @@ def summarize(run: Run, runtime_s: float) -> dict[str, Any]:
         "t_reached_s": m.t,
         "mesh": report.as_dict(),
         "submodels": [sm.name for sm in m.submodels],
+        "linear_solver": m.context["solvers"].describe() if "solvers" in m.context else None,
         "warnings": list(run.scene.warnings),
         "status": "completed" if m.failure is None else "stopped",
         # why the run stopped before its end (the limit hit and the scene value to change), or None

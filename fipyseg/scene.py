@@ -62,6 +62,13 @@ GEOMETRY_KINDS: dict[str, type] = {
 #: the shortest time step a scene may ask for (s)
 SHORTEST_STEP = 1e-12
 
+def _direct_solver_names() -> tuple[str, ...]:
+    """``solver.direct``'s choices: ``"auto"`` and the registered backends (plugins add theirs)."""
+    from .solvers import BACKENDS
+
+    return ("auto", *BACKENDS)
+
+
 #: Fixed sections: key -> Param. Dynamic parts (submodel parameters) are
 #: validated by the registered class they belong to.
 SCHEMA: dict[str, dict[str, Param]] = {
@@ -137,6 +144,17 @@ SCHEMA: dict[str, dict[str, Param]] = {
             "at least 5 s and at most this",
         ),
         "checkpoint_steps": Param(0, int, 0, None, doc="steps between checkpoints (0: by wall time only)"),
+    },
+    # the linear-solver service of fipyseg.solvers; checked in validate_scene (the backend must be usable here)
+    "solver": {
+        "direct": Param(
+            "auto",
+            str,
+            choices=_direct_solver_names,
+            doc="direct sparse solver of the flow and of the transport equations' fallback: auto (FIPY_SOLVERS, "
+            "else the fastest installed: pardiso, superlu), pardiso, superlu or petsc",
+        ),
+        "petsc_options": Param("", str, doc="PETSc options for the petsc solver, e.g. '-mat_mumps_icntl_14 50'"),
     },
     # checked before meshing against the estimate of fipyseg.resources.check_resources
     "limits": {
@@ -487,8 +505,25 @@ def validate_scene(data: dict[str, Any], resolution: str | None = None) -> Scene
     elif "discharge" in data:
         raise SceneError("discharge", "only a silo with a flow solver (flow.model = 'navier_stokes') discharges")
     warnings = _check_fill(resolved, geometry)
+    _check_solver(resolved)
     check_resources(geometry, resolved["limits"])  # last: every value is known to be valid
     return Scene(data=resolved, geometry=geometry, mixture=mixture, resolution=resolution, warnings=warnings)
+
+
+def _check_solver(resolved: dict[str, Any]) -> None:
+    """Refuse a direct solver that is unknown or not installed here (``solver.direct``, ``flow.linear_solver``)."""
+    from .solvers import SolverService
+    from .solvers.petsc import _parse_options
+
+    service = SolverService.from_section(resolved["solver"])
+    try:
+        _parse_options(resolved["solver"]["petsc_options"])
+    except ValueError as exc:
+        raise SceneError("solver.petsc_options", str(exc).split(": ", 1)[-1]) from None
+    flow = resolved["flow"]
+    if flow.get("model") == "navier_stokes" and flow.get("linear_solver") not in (None, "auto"):
+        name = "petsc" if flow["linear_solver"] == "mumps" else flow["linear_solver"]
+        service.backend_name(name, "flow.linear_solver")
 
 
 def _check_fill(resolved: dict[str, Any], geometry: Any) -> list[str]:

@@ -268,31 +268,20 @@ def discharge_observers(scene: Any, submodels: list[Any], omega0: float) -> dict
 def discharge_time_estimate(scene: Any) -> float:
     """Fill volume over the outlet's volumetric rate (s): the duration of a steady discharge.
 
+    The rate is the outlet law's (``flow.outlet_mode``,
+    :class:`~fipyseg.physics.flow.OutletLaw`), as the flow solver imposes it.
     Raises :class:`~fipyseg.errors.SceneError` when the outlet is closed.
     """
-    from .physics.flow import beverloo_flow_rate
+    from .physics.flow import OutletLaw
 
     flow, geo = scene.data["flow"], scene.geometry
     width = geo.outlet_width
     area = math.pi * (width / 2.0) ** 2
-    mode = flow["outlet_mode"]
-    if mode == "flow_rate":
-        rate = flow["outlet_flow_rate"]
-    elif mode == "beverloo":
-        rho = scene.mixture.rho_bulk
-        mass = beverloo_flow_rate(
-            width,
-            scene.mixture.mean_diameter(),
-            rho,
-            flow["beverloo_c"],
-            flow["beverloo_k"],
-            scene.gravity if flow.get("gravity") is None else flow["gravity"],
-        )
-        rate = mass / rho
-    elif mode == "velocity":
-        rate = flow["outlet_velocity"] * area
-    else:
+    law = OutletLaw.lookup(flow["outlet_mode"], "flow.outlet_mode")()
+    if not law.discharges:
         raise SceneError("time.t_end", "cannot be 'auto' with a closed outlet: give the end time in seconds")
+    params = {**flow, "gravity": scene.gravity if flow.get("gravity") is None else flow["gravity"]}
+    rate = law.flow_rate(width, area, params, scene.mixture)
     if rate <= 0:
         raise SceneError("flow.outlet_flow_rate", "must be positive for a discharge")
     volume = geo.volume_below(scene.data["domain"]["fill_height"])

@@ -132,13 +132,13 @@ def written_default(par: Param) -> str | None:
 
 def written_range(par: Param) -> Any:
     """What the page's allowed column must say for ``par`` (a set of choices, or the interval text)."""
-    if par.choices is not None:
-        return set(par.choices)
+    if par.allowed() is not None:
+        return set(par.allowed())
     return par.describe_range()
 
 
 def documented_range(text: str, par: Param) -> Any:
-    if par.choices is not None:
+    if par.allowed() is not None:
         return set(re.findall(r'``"([^"]*)"``', text))
     return normal(text.replace("∞", "inf").replace("any string", "a str"))
 

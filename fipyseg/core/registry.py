@@ -11,6 +11,7 @@ after which ``KLaw.lookup("my_law")`` returns it and a scene can say
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -36,7 +37,8 @@ class Param:
     open_low, open_high
         Exclude the corresponding end of the range.
     choices
-        Allowed values for strings.
+        Allowed values for strings: a tuple, or a function that gives it
+        when a value is checked (the names of a registry, which plugins extend).
     """
 
     default: Any
@@ -47,12 +49,17 @@ class Param:
     doc: str = ""
     open_low: bool = False
     open_high: bool = False
-    choices: tuple[str, ...] | None = None
+    choices: tuple[str, ...] | Callable[[], tuple[str, ...]] | None = None
+
+    def allowed(self) -> tuple[str, ...] | None:
+        """The allowed strings now (None: any)."""
+        return self.choices() if callable(self.choices) else self.choices
 
     def describe_range(self) -> str:
         """Human-readable allowed range, e.g. ``"in (0, 1]"``."""
-        if self.choices is not None:
-            return "one of " + ", ".join(repr(c) for c in self.choices)
+        allowed = self.allowed()
+        if allowed is not None:
+            return "one of " + ", ".join(repr(c) for c in allowed)
         if self.kind is bool:
             return "true or false"
         if self.low is None and self.high is None:
@@ -77,7 +84,8 @@ class Param:
         if self.kind is str:
             if not isinstance(value, str):
                 raise SceneError(field, f"must be a string, got {value!r}")
-            if self.choices is not None and value not in self.choices:
+            allowed = self.allowed()
+            if allowed is not None and value not in allowed:
                 raise SceneError(field, f"must be {self.describe_range()}, got {value!r}")
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -77,7 +77,7 @@ class Submodel(Registered, kind="submodel"):
         """Create variables and register the provided fields.
 
         ``mesh`` is a :class:`fipyseg.geometry.SiloMesh`; ``context`` holds the
-        scene-wide data (``mixture``, ``gravity``, ...).
+        scene-wide data (``mixture``, ``gravity``, ``solvers``, ...).
         """
         self.mesh = mesh
         self.fields = fields
@@ -86,6 +86,15 @@ class Submodel(Registered, kind="submodel"):
     def scene_gravity(self) -> float:
         """``|g|`` (m/s^2) of the scene (``scene.gravity``, in the context), :data:`STANDARD_GRAVITY` without one."""
         return float(getattr(self, "context", {}).get("gravity", STANDARD_GRAVITY))
+
+    def solvers(self) -> Any:
+        """The run's :class:`~fipyseg.solvers.SolverService` (in the context), the default one without it."""
+        service = getattr(self, "context", {}).get("solvers")
+        if service is None:
+            from ..solvers import default_service
+
+            service = default_service()
+        return service
 
     def gravity_param(self, key: str = "gravity") -> float:
         """The submodel's own ``key`` parameter (m/s^2) if given, else the scene's gravity; stored in ``p``."""

@@ -92,8 +92,8 @@ from ..core.registry import Param
 from ..core.submodel import EnergyModel
 from ..errors import SceneError
 from ..geometry.mesh import face_cells
+from ..solvers.krylov import LINEAR_SOLVER_PARAM
 from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
-from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
 from .mixture import Mixture
 from .rheology import Rheology
 
@@ -245,7 +245,7 @@ class GranularEnergy(EnergyModel, name="granular_energy"):
         self._faces = FaceFluxTerm(nf, var=self.theta)
         self.equation_direct = TwoPointTerm(self._cells, self._faces, var=self.theta)
         self.fipy_terms = self._top is not None
-        self.solver = make_transport_solver(self.p["linear_solver"])
+        self.solver = self.solvers().transport_solver(self.p["linear_solver"])
         self._update_mask()
         self.theta.setValue(np.where(self._granular, self.theta.value, p["theta_air"]))
 

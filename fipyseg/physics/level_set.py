@@ -99,9 +99,9 @@ from ..core.fields import FieldRegistry
 from ..core.registry import Param
 from ..core.submodel import DomainModel, fraction_bounds_problem
 from ..geometry.mesh import face_cells, face_gradient_operator, gauss_gradient_operator
+from ..solvers.krylov import LINEAR_SOLVER_PARAM
 from .domain import DENSITY_PARAMS, BlendedDensity, check_density_pair
 from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
-from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
 
 #: initial interfaces a scene can name (``domain.initial_shape``)
 INITIAL_SHAPES = ("flat", "disk", "slotted_disk")
@@ -322,7 +322,7 @@ class ConservativeLevelSet(DomainModel, name="conservative_level_set"):
         self._reinit_cells.transient_old[:] = 1.0
         self._reinit = TwoPointTerm(self._reinit_cells, self._compress_term, var=self._stage)
         self.dtau = self.p["reinit_dtau_factor"] * float(self.h.min())
-        self._solver = make_transport_solver(self.p["linear_solver"])
+        self._solver = self.solvers().transport_solver(self.p["linear_solver"])
 
         self.initial_volume = self.volume()
         self.outflow = 0.0  # sum of phi V that left through the boundary

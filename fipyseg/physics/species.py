@@ -53,8 +53,8 @@ Discretisation (finite volumes, implicit Euler, Newton or Picard sweeps):
 
 "Exactly conservative" is up to the linear solve: ``linear_solver =
 "bicgstab"`` (default) iterates Jacobi-preconditioned BiCGSTAB to round-off
-and falls back to FiPy's LU (:mod:`fipyseg.physics.linear_solver`);
-``"lu"`` is FiPy's LU.
+and falls back to the run's direct solver (:mod:`fipyseg.solvers`);
+``"lu"`` always solves directly.
 
 The upwind scheme adds a numerical diffusion of order |v| h / 2; it is
 reported in :meth:`FinesTransport.diagnostics` apart from the physical one.
@@ -73,8 +73,8 @@ from ..core.registry import Param
 from ..core.submodel import TransportModel, fraction_bounds_problem
 from ..errors import SceneError
 from ..geometry.mesh import face_cells, gauss_gradient_operator
+from ..solvers.krylov import LINEAR_SOLVER_PARAM
 from .face_flux import CellCoefficientTerm, FaceFluxTerm, TwoPointTerm
-from .linear_solver import LINEAR_SOLVER_PARAM, make_transport_solver
 from .mixture import Mixture
 from .percolation import DiffusionModel, NoDiffusion, PercolationModel
 
@@ -276,7 +276,7 @@ class FinesTransport(TransportModel, name="fines_transport"):
         self.cell_term = CellCoefficientTerm(m.numberOfCells)
 
         self.equation = self.build_equation()
-        self.solver = make_transport_solver(self.p["linear_solver"])
+        self.solver = self.solvers().transport_solver(self.p["linear_solver"])
 
         self._phi_eff_old = self._phi_eff_now()
         self.initial_profile_scale = self._scale_bands_to_omega0() if self._banded else 1.0

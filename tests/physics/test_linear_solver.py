@@ -1,10 +1,15 @@
-"""The transport solver: Jacobi-BiCGSTAB agrees with FiPy's LU, and falls back to it when it must."""
+"""The transport solver: Jacobi-BiCGSTAB agrees with the direct solver, and falls back to it when it must."""
 
 import fipy as fp
 import numpy as np
 import pytest
 
-from fipyseg.physics.linear_solver import JacobiBicgstabSolver, jacobi_bicgstab, make_transport_solver
+from fipyseg.solvers import default_service
+from fipyseg.solvers.krylov import DirectTransportSolver, JacobiBicgstabSolver, jacobi_bicgstab
+
+
+def make_transport_solver(method):
+    return default_service().transport_solver(method)
 
 
 def _transport(solver, velocity=(1.0, 0.3), dt=0.02, diffusion=1e-3, source=0.0):
@@ -81,4 +86,6 @@ def test_the_solver_is_chosen_by_name():
 
     assert isinstance(make_transport_solver("bicgstab"), JacobiBicgstabSolver)
     lu = make_transport_solver("lu")
-    assert isinstance(lu, fp.LinearLUSolver) and not isinstance(lu, JacobiBicgstabSolver)
+    assert isinstance(lu, DirectTransportSolver) and not isinstance(lu, JacobiBicgstabSolver)
+    assert isinstance(lu, fp.LinearLUSolver)  # a FiPy solver of the SciPy suite
+    assert lu.direct.name == default_service().direct_name

@@ -76,10 +76,10 @@ and ``a_N`` the normal distances of the two centres from the face line.
   shear rate includes the hoop strain u_r / r.
 - Linear solver: rows equilibrated, unknowns ordered once per mesh by
   geometric nested dissection (:func:`nested_dissection`) on a sparsity
-  pattern fixed per mesh (:class:`SystemPattern`), factorised by MUMPS when
-  its library is built (:mod:`fipyseg.physics.mumps`, 2-3x faster) or by
-  SuperLU with diagonal pivoting (``linear_solver``, ``lu_ordering``); the
-  factors are kept and precondition
+  pattern fixed per mesh (:class:`SystemPattern`), factorised by the run's
+  direct solver (:mod:`fipyseg.solvers`: PARDISO where it is installed,
+  SuperLU with diagonal pivoting, or PETSc; ``linear_solver``,
+  ``lu_ordering``); the factors are kept and precondition
   GMRES on the next sweeps' matrices until it needs too many iterations
   (``lu_reuse``, ``linear_tolerance``). See ``docs/flow_formulations.md`` for
   the measurements.
@@ -129,6 +129,7 @@ operators, incl. the least-squares and balanced Gauss-Green
 reconstructions), :mod:`~fipyseg.physics.flow.gradients` (cell gradients,
 vertex velocities and tangential face derivatives),
 :mod:`~fipyseg.physics.flow.viscous` (the viscous tractions),
+:mod:`~fipyseg.physics.flow.outlet` (the outlet laws),
 :mod:`~fipyseg.physics.flow.assembly` (the other named operators of the
 coupled system and their sum), :mod:`~fipyseg.physics.flow.ordering` (unknown ordering and the
 matrix pattern), :mod:`~fipyseg.physics.flow.solver` (the LU / GMRES solve
@@ -136,19 +137,10 @@ policy), :mod:`~fipyseg.physics.flow.navier_stokes` (the submodel). The lid-driv
 cavity, a verification case of it, is :mod:`fipyseg.cases.cavity`.
 """
 
-from .boundary import (
-    BEVERLOO_C,
-    BEVERLOO_K,
-    BoundaryCondition,
-    FaceSelector,
-    OutletDischarge,
-    PressureBC,
-    SlipBC,
-    VelocityBC,
-    beverloo_flow_rate,
-)
+from .boundary import BoundaryCondition, FaceSelector, PressureBC, SlipBC, VelocityBC
 from .navier_stokes import NavierStokes
 from .ordering import SystemPattern, coupling_graph, nested_dissection
+from .outlet import BEVERLOO_C, BEVERLOO_K, OutletDischarge, OutletLaw, beverloo_flow_rate
 
 __all__ = [
     "BEVERLOO_C",
@@ -157,6 +149,7 @@ __all__ = [
     "FaceSelector",
     "NavierStokes",
     "OutletDischarge",
+    "OutletLaw",
     "PressureBC",
     "SlipBC",
     "SystemPattern",

@@ -24,20 +24,17 @@ from ...core.registry import Param
 from ...core.submodel import FlowModel
 from .assembly import assemble_blocks
 from .boundary import (
-    BEVERLOO_C,
-    BEVERLOO_K,
     BoundaryCondition,
-    OutletDischarge,
     classify_faces,
     default_conditions,
     outlet_faces,
-    outlet_setup,
     wall_friction,
     wall_velocity,
 )
 from .gradients import TangentialDerivatives, shear_rate, velocity_gradient
 from .operators import FlowGeometry, FlowOperators
 from .ordering import SystemPattern, coupling_graph
+from .outlet import BEVERLOO_C, BEVERLOO_K, OutletDischarge, OutletLaw, outlet_setup
 from .solver import CoupledSolver
 
 #: the objects whose attributes read as the model's own (``ns.xc``, ``ns.fb``, ``ns.bv``, ``ns.cell_sum``, ...)
@@ -85,8 +82,8 @@ class NavierStokes(FlowModel, name="navier_stokes"):
         "outlet_mode": Param(
             "velocity",
             str,
-            choices=("velocity", "flow_rate", "beverloo", "closed"),
-            doc="what sets the plug outflow at the 'outlet'",
+            choices=lambda: tuple(OutletLaw.registered()),
+            doc="what sets the plug outflow at the 'outlet': an outlet law (velocity, flow_rate, beverloo, closed)",
         ),
         "outlet_velocity": Param(0.0, float, 0.0, None, unit="m/s", doc="plug outflow speed (outlet_mode velocity)"),
         "outlet_flow_rate": Param(
@@ -132,14 +129,16 @@ class NavierStokes(FlowModel, name="navier_stokes"):
         "linear_solver": Param(
             "auto",
             str,
-            choices=("auto", "mumps", "superlu"),
-            doc="sparse LU of the coupled system: MUMPS, SciPy's SuperLU, or MUMPS where its library is built (auto)",
+            choices=("auto", "pardiso", "superlu", "petsc", "mumps"),
+            doc="sparse LU of the coupled system: the run's direct solver (auto, solver.direct), or a backend of "
+            "fipyseg.solvers for the flow alone (mumps: PETSc's MUMPS)",
         ),
         "lu_ordering": Param(
             "nested_dissection",
             str,
             choices=("nested_dissection", "MMD_AT_PLUS_A", "COLAMD", "MMD_ATA", "NATURAL"),
-            doc="fill-reducing ordering: geometric nested dissection, or SuperLU's (MUMPS then chooses its own)",
+            doc="fill-reducing ordering: geometric nested dissection, or SuperLU's (PARDISO and PETSc then "
+            "choose their own)",
         ),
         "lu_reuse": Param(
             True, bool, doc="precondition GMRES with the last LU factors, refactorise when it does not converge"
@@ -185,7 +184,7 @@ class NavierStokes(FlowModel, name="navier_stokes"):
         faces = self.boundary = classify_faces(geo, mesh, defaults + self.bcs, outlet_mask)
         self.operators = FlowOperators(geo, faces.bp, faces.bv, self.p["force_reconstruction"])
         self.derivatives = TangentialDerivatives(geo, faces) if geo.use_vertices else None
-        self.solver.setup(self.coupling, geo.xc)
+        self.solver.setup(self.coupling, geo.xc, context.get("solvers") if context else None)
         nc, nf = geo.n_cells, geo.n_faces
         self.velocity = fp.CellVariable(mesh=m, name="velocity", rank=1, value=np.zeros((2, nc)))
         self.face_velocity = fp.FaceVariable(mesh=m, name="face_velocity", rank=1, value=np.zeros((2, nf)))
@@ -224,9 +223,9 @@ class NavierStokes(FlowModel, name="navier_stokes"):
 
     # -- the linear solver's state, read (and some of it set) through the model -----------
     @property
-    def use_mumps(self) -> bool:
-        """Whether MUMPS factorises the coupled system (else SuperLU)."""
-        return self.solver.use_mumps
+    def backend(self) -> str:
+        """The direct solver that factorises the coupled system (a name of :mod:`fipyseg.solvers`)."""
+        return self.solver.backend
 
     @property
     def factorisations(self) -> int:

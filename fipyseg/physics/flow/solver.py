@@ -1,10 +1,11 @@
 """Linear-solve policy of the coupled (u, v, p) system of the flow solver.
 
 Rows equilibrated, unknowns ordered once per mesh by geometric nested
-dissection in a pattern fixed per mesh, LU factorised by MUMPS or SuperLU;
-the factors are kept and precondition GMRES on the next sweeps' matrices
-until it needs too many iterations, with a back-off of the reuse after
-failures. :class:`CoupledSolver` holds that state, which a checkpoint saves
+dissection in a pattern fixed per mesh, LU factorised by the run's direct
+solver (:mod:`fipyseg.solvers`: PARDISO, SuperLU or PETSc); the factors
+are kept and precondition GMRES on the next sweeps' matrices until it
+needs too many iterations, with a back-off of the reuse after failures.
+:class:`CoupledSolver` holds that state, which a checkpoint saves
 (:meth:`CoupledSolver.state`) so that a resumed run solves as an
 uninterrupted one.
 """
@@ -19,15 +20,17 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ...errors import SceneError
-from .. import mumps
+from ...solvers import DirectSolver, SolverService, default_service
 from .ordering import SystemPattern, nested_dissection
 
 #: GMRES with reused LU factors, per factorisation: (iterations at most, iterations beyond which
-#: the next sweep factorises afresh). An iteration costs a triangular solve, about 1/25 of a
-#: SuperLU and 1/11 of a MUMPS factorisation at 10k cells: a failed attempt costs about one
-#: factorisation, a slow success a third of one.
-_REUSE_ITERATIONS = {"superlu": (30, 8), "mumps": (12, 4)}
+#: the next sweep factorises afresh). An iteration costs a triangular solve: a smaller share of a
+#: SuperLU factorisation than of a multifrontal one (PARDISO, MUMPS), so that a failed attempt
+#: costs about one factorisation and a slow success a third of one.
+_REUSE_ITERATIONS = {"superlu": (30, 8), "multifrontal": (12, 4)}
+
+#: ``flow.linear_solver`` -> (backend, its options); "auto" is the run's backend
+_FLOW_BACKENDS = {"mumps": ("petsc", {"factor_package": "mumps"})}
 
 #: after a reused factorisation fails, the next sweeps factorise directly; each further failure in a
 #: row doubles how many (up to this many): a failed attempt costs about a factorisation and a half
@@ -41,12 +44,14 @@ class CoupledSolver:
     ----------
     params
         The flow solver's parameters, read at every solve: ``linear_solver``
-        (at construction), ``lu_ordering``, ``lu_reuse`` and ``linear_tolerance``.
+        (at :meth:`setup`), ``lu_ordering``, ``lu_reuse`` and ``linear_tolerance``.
 
     Attributes
     ----------
-    use_mumps
-        Whether MUMPS factorises (else SuperLU).
+    backend
+        The name of the direct solver that factorises (:mod:`fipyseg.solvers`).
+    direct
+        That solver (:class:`~fipyseg.solvers.DirectSolver`), which keeps the pattern's analysis.
     factorisations
         LU factorisations so far.
     last_lu_time
@@ -74,26 +79,54 @@ class CoupledSolver:
         self.reuse_skip = 0  # sweeps left that factorise without trying the last factors
         self.reuse_backoff = 1  # sweeps skipped after the next failed reuse
         self.pattern: SystemPattern | None = None
-        self.mumps_factors: tuple[SystemPattern, int, mumps.MumpsLU] | None = None  # (pattern, its growths, factors)
         self.last_x: np.ndarray | None = None
         self.ordering: np.ndarray | None = None
         self.coupling: sp.csr_matrix | None = None
         self.points: np.ndarray | None = None
         self.n_cells = 0
-        solver = self.p["linear_solver"]
-        if solver == "mumps" and not mumps.available():
-            raise SceneError(
-                "flow.linear_solver",
-                f"'mumps' needs the MUMPS library ({mumps.unavailable_reason()}); allowed: auto, mumps, superlu",
-            )
-        self.use_mumps = solver == "mumps" or (solver == "auto" and mumps.available())
+        self.direct: DirectSolver | None = None
+        self.direct_ordering: str | None = None  # lu_ordering the direct solver was made for
+        self.services: SolverService = default_service()
+        self.backend = ""
 
-    def setup(self, coupling: sp.csr_matrix, points: np.ndarray) -> None:
-        """Attach a mesh: its :func:`~.ordering.coupling_graph` and cell centres ``points`` (2, n_cells) (m)."""
+    def setup(self, coupling: sp.csr_matrix, points: np.ndarray, services: SolverService | None = None) -> None:
+        """Attach a mesh (its :func:`~.ordering.coupling_graph`, cell centres ``points`` (2, n_cells), m).
+
+        ``services`` is the run's :class:`~fipyseg.solvers.SolverService`
+        (None: the default one); ``linear_solver`` chooses among its backends.
+        """
         self.coupling = coupling
         self.points = points
         self.n_cells = int(coupling.shape[0])
         self.ordering = None
+        self.services = services or default_service()
+        name, _ = _FLOW_BACKENDS.get(self.p["linear_solver"], (self.p["linear_solver"], {}))
+        self.backend = self.services.backend_name(name, "flow.linear_solver")
+        self.close()
+
+    def direct_solver(self, ordering: str) -> DirectSolver:
+        """The direct solver for ``lu_ordering`` (made anew when the ordering changes)."""
+        if self.direct is None or self.direct_ordering != ordering:
+            self.close()
+            _, options = _FLOW_BACKENDS.get(self.p["linear_solver"], ("", {}))
+            # SuperLU: in the nested-dissection order as given, or with one of its own orderings;
+            # threshold pivoting that prefers the diagonal with the symmetric orderings
+            natural = ordering == "nested_dissection"
+            self.direct = self.services.direct_solver(
+                self.backend,
+                ordering="natural" if natural else ordering,
+                diagonal_pivoting=ordering in ("nested_dissection", "MMD_AT_PLUS_A"),
+                **options,
+            )
+            self.direct_ordering = ordering
+        return self.direct
+
+    def close(self) -> None:
+        """Release the direct solver's factors and analysis."""
+        if self.direct is not None:
+            self.direct.close()
+        self.direct = None
+        self.direct_ordering = None
 
     def solve(self, blocks: list, rhs: np.ndarray) -> np.ndarray:
         """Solve the row-equilibrated system: GMRES preconditioned by the last LU factors, else a new LU.
@@ -105,18 +138,17 @@ class CoupledSolver:
         "nested_dissection"`` the unknowns are permuted once per mesh
         (:func:`~.ordering.nested_dissection` on the :func:`~.ordering.coupling_graph`,
         the three unknowns of a cell together) and the factorisation keeps that order:
-        MUMPS (analysed once per pattern; threshold pivoting, row and column
-        scaling at each factorisation) or SuperLU (``NATURAL``,
-        ``SymmetricMode``, diagonal pivots unless one is 100x smaller than
-        the column's largest entry). ``MMD_AT_PLUS_A`` uses the same
-        pivoting, the other SuperLU orderings its default partial pivoting;
-        with these, MUMPS chooses its own ordering. A reused factorisation is
-        accepted when GMRES brings the max-norm residual below
-        ``linear_tolerance`` times the right-hand side within 30 iterations
-        (MUMPS: 12); after more than 8 (MUMPS: 4) the next sweep factorises
-        afresh. After a failed reuse the next sweep factorises without
-        trying; after k failures in a row, the next 2^(k-1) sweeps (at most
-        32).
+        the run's direct solver (:mod:`fipyseg.solvers`; PARDISO and PETSc
+        analyse the pattern once and choose their own ordering, SuperLU
+        keeps the given order with ``SymmetricMode``, diagonal pivots unless
+        one is 100x smaller than the column's largest entry).
+        ``MMD_AT_PLUS_A`` uses the same pivoting, the other SuperLU orderings
+        its default partial pivoting. A reused factorisation is accepted when
+        GMRES brings the max-norm residual below ``linear_tolerance`` times
+        the right-hand side within 30 iterations (PARDISO, PETSc: 12); after
+        more than 8 (PARDISO, PETSc: 4) the next sweep factorises afresh.
+        After a failed reuse the next sweep factorises without trying; after
+        k failures in a row, the next 2^(k-1) sweeps (at most 32).
         """
         nc = self.n_cells
         ordering = self.p["lu_ordering"]
@@ -180,19 +212,7 @@ class CoupledSolver:
 
     def factorise(self, a: sp.csc_matrix, ordering: str) -> Any:
         """LU factors of ``a`` (in :attr:`pattern`), with a ``solve(b)`` method and a ``shape``."""
-        if self.use_mumps:
-            pattern, held = self.pattern, self.mumps_factors
-            if held is None or held[0] is not pattern or held[1] != pattern.growths:
-                if held is not None:
-                    held[2].close()
-                order = np.arange(pattern.n) if pattern.perm is not None else None
-                lu = mumps.MumpsLU(pattern.n, pattern.indices, pattern.columns, order)
-                self.mumps_factors = held = (pattern, pattern.growths, lu)
-            return held[2].factor(a.data)
-        if ordering in ("nested_dissection", "MMD_AT_PLUS_A"):
-            spec = "NATURAL" if ordering == "nested_dissection" else ordering
-            return spla.splu(a, permc_spec=spec, diag_pivot_thresh=0.01, options={"SymmetricMode": True})
-        return spla.splu(a, permc_spec=ordering)
+        return self.direct_solver(ordering).factor(a)
 
     def reuse_solve(self, a: sp.csc_matrix, b: np.ndarray) -> np.ndarray | None:
         """GMRES on ``a x = b`` preconditioned by the stored LU factors; None if it does not converge.
@@ -216,7 +236,7 @@ class CoupledSolver:
             self.last_linear_iterations = 1
             return x0
         count = [0]
-        most, slow = _REUSE_ITERATIONS["mumps" if self.use_mumps else "superlu"]
+        most, slow = _REUSE_ITERATIONS["superlu" if self.backend == "superlu" else "multifrontal"]
 
         def callback(_: Any) -> None:
             count[0] += 1

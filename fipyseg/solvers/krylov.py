@@ -1,26 +1,27 @@
-"""A FiPy linear solver for the transient transport matrices: Jacobi-BiCGSTAB, FiPy's LU as the fallback.
+"""The transport equations' solver: Jacobi-preconditioned BiCGSTAB, the service's direct solver as the fallback.
 
 The fines transport, the level set's re-initialisation and the granular
 energy balance solve, at every sweep, a system whose matrix is the transient
 term plus upwind and diffusive (two-point) fluxes: a positive diagonal that
-carries most of the weight. On such a
-matrix BiCGSTAB preconditioned by the inverse diagonal converges in a few
-iterations (7-9 on the default silo mesh, 3853 cells), about a tenth of
-the time of a sparse LU factorisation, which FiPy's ``LinearLUSolver``
-computes afresh at every solve.
+carries most of the weight. On such a matrix BiCGSTAB preconditioned by the
+inverse diagonal converges in a few iterations, far cheaper than a sparse
+LU factorisation.
 
 :class:`JacobiBicgstabSolver` is a FiPy solver (``eq.solve(..., solver=s)``).
 A solve is accepted only when the max-norm residual is at most
 ``tolerance`` times the largest entry of the right-hand side; otherwise
 (no convergence in ``iterations``, a breakdown, a non-positive diagonal, a
-non-finite result) the system is solved by FiPy's LU, and :attr:`fallbacks`
-counts it. BiCGSTAB is iterated to round-off, because the residual's sum
-over the cells is what the solve loses of a conserved quantity (the level
-set's re-initialisation conserves to 1e-13 over 100 pseudo-steps with it).
-Far beyond Courant number 1 the diagonal no longer dominates and BiCGSTAB
-breaks down (Courant number 15 on a grid, ``tests/physics/test_linear_solver.py``):
-the LU then takes over, at the cost of the failed attempt.
-``linear_solver = "lu"`` in the submodels that use it keeps FiPy's LU.
+non-finite result) the system is solved by a direct solver of
+:mod:`fipyseg.solvers` (the run's backend), and :attr:`fallbacks` counts
+it. BiCGSTAB is iterated to round-off, because the residual's sum over the
+cells is what the solve loses of a conserved quantity (the level set's
+re-initialisation conserves to 1e-13 over 100 pseudo-steps with it). Far
+beyond Courant number 1 the diagonal no longer dominates and BiCGSTAB
+breaks down (Courant number 15 on a grid,
+``tests/physics/test_linear_solver.py``): the direct solver then takes
+over, at the cost of the failed attempt. :class:`DirectTransportSolver`
+always solves directly (``linear_solver = "lu"`` in the submodels that use
+it).
 """
 
 from __future__ import annotations
@@ -33,35 +34,65 @@ import scipy.sparse as sp
 from fipy.solvers.scipy.linearLUSolver import LinearLUSolver
 
 from ..core.registry import Param
+from .base import DirectSolver
 
-__all__ = ["LINEAR_SOLVER_PARAM", "JacobiBicgstabSolver", "jacobi_bicgstab", "make_transport_solver"]
+__all__ = ["LINEAR_SOLVER_PARAM", "DirectTransportSolver", "JacobiBicgstabSolver", "jacobi_bicgstab"]
 
-#: the ``linear_solver`` parameter of the submodels that solve with :func:`make_transport_solver`
+#: the ``linear_solver`` parameter of the submodels that solve through :meth:`SolverService.transport_solver`
 LINEAR_SOLVER_PARAM = Param(
     "bicgstab",
     str,
     choices=("bicgstab", "lu"),
-    doc="linear solver: Jacobi-preconditioned BiCGSTAB (FiPy's LU if it fails) or FiPy's LU",
+    doc="linear solver: Jacobi-preconditioned BiCGSTAB (the run's direct solver if it fails) or the direct solver",
 )
 
 
-class JacobiBicgstabSolver(LinearLUSolver):
-    """BiCGSTAB preconditioned by the inverse diagonal; FiPy's LU when it does not reach the tolerance.
+class DirectTransportSolver(LinearLUSolver):
+    """A FiPy solver (SciPy suite) that factorises every system with a :class:`~.base.DirectSolver`.
 
     Parameters
     ----------
+    direct
+        The backend (None: the default service's); its analysis is kept while
+        the matrices keep their pattern.
+    """
+
+    def __init__(self, direct: DirectSolver | None = None) -> None:
+        super().__init__(tolerance=1e-15)
+        if direct is None:
+            from . import default_service
+
+            direct = default_service().direct_solver()
+        self.direct = direct
+        self.solves = 0
+        self.fallbacks = 0
+
+    def _solve_(self, L: Any, x: np.ndarray, b: np.ndarray) -> np.ndarray:
+        self.solves += 1
+        return self._direct_solve(L, x, b)
+
+    def _direct_solve(self, L: Any, x: np.ndarray, b: np.ndarray) -> np.ndarray:
+        x[:] = self.direct.solve(sp.csc_matrix(L), np.asarray(b, dtype=float))
+        return x
+
+
+class JacobiBicgstabSolver(DirectTransportSolver):
+    """BiCGSTAB preconditioned by the inverse diagonal; the direct solver when it does not reach the tolerance.
+
+    Parameters
+    ----------
+    direct
+        The fallback's backend (None: the default service's).
     tolerance:
         Accepted max-norm residual relative to ``max |b|`` (-).
     iterations:
         Most BiCGSTAB iterations before the LU fallback.
     """
 
-    def __init__(self, tolerance: float = 1e-13, iterations: int = 100) -> None:
-        super().__init__(tolerance=1e-15)
+    def __init__(self, direct: DirectSolver | None = None, tolerance: float = 1e-13, iterations: int = 100) -> None:
+        super().__init__(direct)
         self.krylov_tolerance = float(tolerance)
         self.krylov_iterations = int(iterations)
-        self.solves = 0
-        self.fallbacks = 0
 
     def _solve_(self, L: Any, x: np.ndarray, b: np.ndarray) -> np.ndarray:
         self.solves += 1
@@ -82,7 +113,7 @@ class JacobiBicgstabSolver(LinearLUSolver):
             x[:] = 0.0
             return x
         self.fallbacks += 1
-        return super()._solve_(L, x, b)
+        return self._direct_solve(L, x, b)
 
 
 def jacobi_bicgstab(
@@ -129,18 +160,3 @@ def jacobi_bicgstab(
         r = s - omega * t
         rho_old = rho
     return None
-
-
-def make_transport_solver(name: str) -> Any:
-    """The FiPy solver named by a ``linear_solver`` parameter (``"bicgstab"`` or ``"lu"``).
-
-    :class:`JacobiBicgstabSolver` works on SciPy matrices: under another FiPy
-    solver suite (``FIPY_SOLVERS=petsc``, possibly in parallel) both names give
-    that suite's ``LinearLUSolver``.
-    """
-    import fipy as fp
-    from fipy.solvers import solver_suite
-
-    if name == "lu" or solver_suite != "scipy":
-        return fp.LinearLUSolver(tolerance=1e-15)
-    return JacobiBicgstabSolver()
