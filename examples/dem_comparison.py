@@ -19,7 +19,7 @@ model's last sample value beyond its range)::
 
     .venv/bin/python examples/dem_comparison.py --resolution coarse --out dem_results
 
-Coarse runs take 5-15 minutes each on one core.
+The wall time of each coarse run (one core) is in docs/dem.rst, *Results*.
 """
 
 from __future__ import annotations

@@ -32,17 +32,17 @@ __all__ = [
 
 GIB = 1024**3
 
-#: Default of ``limits.max_cells``. A discharge step costs about 10 microseconds of wall time per cell on one
-#: core (docs/performance.md: 0.039 s a step on 3853 cells) and a finer mesh takes more steps, so a discharge
-#: on a million cells runs for days.
+#: Default of ``limits.max_cells``. A discharge step's wall time grows with the cells (a step's time on the
+#: default mesh: docs/performance.md, *The default scene: a whole discharge*) and a finer mesh takes more
+#: steps, so a discharge on a million cells runs for days.
 DEFAULT_MAX_CELLS = 1_000_000
 
-#: Peak resident memory of a run (bytes) = MEMORY_BASE_BYTES + MEMORY_PER_CELL_BYTES * cells. Measured as the
+#: Peak resident memory of a run (bytes) = MEMORY_BASE_BYTES + MEMORY_PER_CELL_BYTES * cells, fitted to the
 #: "Maximum resident set size" of ``/usr/bin/time -v fipyseg run short-funnel-r4.3-w0.20`` (planar, default
-#: output): 246 384 kB on 992 cells (coarse, whole discharge), 324 848 kB on 3853 cells (default, whole
-#: discharge; 305 160 kB when stopped at 5 %), 626 896 kB on 15 312 cells (fine, stopped at 5 %). Between the
-#: default and the fine runs a cell costs 28 kB; the base, 240 MiB (the interpreter with NumPy, SciPy, FiPy,
-#: gmsh and Matplotlib loaded), puts the line 8 to 11 % above every measurement. A discharge is the heaviest
+#: output) at the coarse, default and fine resolutions: the cost of a cell from the default and the fine runs,
+#: the base (the interpreter with NumPy, SciPy, FiPy, gmsh and Matplotlib loaded) such that the line lies a
+#: little above every measurement (tests/test_resources.py checks that it bounds a short coarse run from
+#: above, and not far above). A discharge is the heaviest
 #: kind of scene (the coupled flow's sparse factorisation, the histories, the map snapshots), so the other
 #: scenes are over-estimated; the sparse factors grow faster than the cells, so far larger meshes may need more.
 MEMORY_BASE_BYTES = 240 * 1024**2

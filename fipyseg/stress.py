@@ -78,8 +78,8 @@ K_TIMES_20 = (*SHORT, "segregation.k_law_params.value=-78.4")
 COLUMN_Q = 3.9 * 2.24e-3 * (1.0 - 0.521 / 2.24) * 10.0
 COLUMN_HEIGHT = 0.05  # m
 #: the fixed step of the discharge at which its largest Courant number is 1 (s), per resolution:
-#: a fixed step of 0.0225 s gave a largest Courant number of 3.65 on the coarse mesh
-#: (cell size 6 mm); the step scales with the cell size
+#: a fixed step on the coarse mesh (cell size 6 mm) over the largest Courant number a run at it
+#: gave; the step scales with the cell size
 DISCHARGE_DT_CFL1 = {"coarse": 0.0225 / 3.65, "default": 0.5 * 0.0225 / 3.65}
 #: round-off of a bed at rest: its largest speed (m/s; 1e-12 is some 1e4 machine epsilons of
 #: sqrt(g H) ~ 1 m/s) and its largest change of omega (-)

@@ -79,8 +79,8 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 @pytest.mark.slow
 def test_calibration_recovers_the_true_k(calibrated):
-    # measured (loaded two-core machine, xtol 0.01, stop at 20 %): K -3.002 and -1.502 in 9 and 8 runs,
-    # NRMSE 0.01 %; the runs at the first trial point |K| = 2.05 were off by 5 % and 2.6 %
+    # the references are runs at the true K: the minimiser finds it to its tolerance at a near-zero NRMSE,
+    # where a trial point far from it scores several per cent
     out, _ = calibrated
     rows = {r["case"]: r for r in _rows(out / "calibration.csv")}
     assert list(rows) == list(TRUE_K)
@@ -88,7 +88,7 @@ def test_calibration_recovers_the_true_k(calibrated):
         r = rows[name]
         assert r["converged"] == "true", r["message"]
         assert float(r["K_best"]) == pytest.approx(k_true, rel=XTOL)  # the minimiser's tolerance on K
-        assert float(r["nrmse_best"]) < 0.5  # % ; 1 % off in K costs about 0.15-0.2 % here
+        assert float(r["nrmse_best"]) < 0.5  # % ; each per cent off in K costs a fraction of a per cent here
         assert 3 <= int(r["evaluations"]) <= 12
         assert float(r["omega0"]) == pytest.approx(float(name[-4:]))
         assert float(r["size_ratio"]) == pytest.approx(2.24 / 0.521, rel=1e-3)

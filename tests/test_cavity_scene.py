@@ -30,7 +30,7 @@ def test_cavity_re100_centerlines_against_ghia(tmp_path):
         summary = json.loads((out / "summary.json").read_text())
         errors[resolution] = summary["ghia_rms_u"]
         assert summary["flow_divergence_relative"] < 1e-12
-    # measured: 0.0019 (32^2), 0.0015 (64^2); the issue asks < 0.01 and a decrease under refinement
+    # the issue asks < 0.01 and a decrease under refinement
     assert errors["default"] < 0.01
     assert errors["default"] < errors["coarse"]
 
@@ -57,5 +57,5 @@ def test_cavity_reynolds_is_set_from_the_command_line(tmp_path):
     assert summary["reynolds"] == 400.0 and "ghia_rms_u" not in summary
     vertical = [r for r in _rows(out / "centerlines.csv") if r["line"] == "vertical"]
     u = np.array([float(r["u"]) for r in vertical])
-    # stronger backflow below the centre than at Re = 100 (minimum -0.21): measured -0.293 on 32 x 32
+    # stronger backflow below the centre than at Re = 100 (minimum -0.21, Ghia et al.)
     assert u.min() < -0.25

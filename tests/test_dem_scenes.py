@@ -156,7 +156,7 @@ def test_uniform_start_on_request(tmp_path):
 
 
 def test_banded_discharge_conserves_fines(tmp_path):
-    # ~2 % discharged: 14 steps on 836 cells, a few seconds
+    # ~2 % discharged: a few steps on the coarse mesh
     scene = load_scene("dem-slab-funnel", [*QUICK, "discharge.stop_fraction=0.02", "output.times=2"], "coarse")
     run = build_run(scene, tmp_path)
     run.manager.run(run.t_end, run.output_times)
@@ -169,7 +169,7 @@ def test_banded_discharge_conserves_fines(tmp_path):
     # the outlet samples are normalised by the fines inventory over the solids inventory
     assert species.initial_fines == pytest.approx(sampler.omega0 * sampler.initial, rel=1e-9)
     # the first material out is at least as rich as the bottom band (1.27 omega0); percolation
-    # towards the outlet adds to it (measured: 2.03 omega0 after 2 %)
+    # towards the outlet adds to it
     assert species.discharged / sampler.solids[-1] / sampler.omega0 > 1.27
 
 

@@ -2,10 +2,10 @@
 
 ``dem-slab-mass`` (planar, 28 mm bin, 15 deg hopper) from the coarse
 resolution, three levels each, to 50 % discharged: the mesh study refines
-the cells x 2 per level (838, 1658, 3264 cells, the step following its CFL
-rule), the time study halves every limit of the adaptive step at the coarse
-mesh (204, 406, 808 steps). Both run through :func:`fipyseg.convergence.convergence_study`
-and are read back from ``convergence.json``; what is measured and why is in
+the cells x 2 per level (the step following its CFL rule), the time study
+halves every limit of the adaptive step at the coarse mesh. Both run
+through :func:`fipyseg.convergence.convergence_study` and are read back
+from ``convergence.json``; what is measured and why is in
 docs/verification.rst, *Convergence of whole discharges*.
 
 "Contraction" is what the issue asks for: each refinement changes the outlet
@@ -57,18 +57,17 @@ def studies(tmp_path_factory) -> dict[str, dict[str, Any]]:
 
 @pytest.mark.slow
 def test_time_study_contracts_at_first_order_or_below(studies):
-    """Halving the step (204, 406, 808 steps) changes the outlet curve less each time, at an order in [0.4, 1.6].
+    """Halving the step changes the outlet curve less each time, at an order in [0.4, 1.6].
 
-    Measured: RMS changes 0.0051 then 0.0033, largest 0.0116 then 0.0064;
-    overall order 0.65 (the RMS of successive differences, refinement ratio
-    1.99). The schemes are first order in time (implicit Euler for the
+    The changes and the overall order (that of the RMS of successive
+    differences) are in docs/verification.rst, *Convergence of whole
+    discharges*. The schemes are first order in time (implicit Euler for the
     fines, the flow frozen between updates every 5 steps: a lag of order
     dt), so the asymptotic order is 1; the lower bound 0.4 admits the
-    pre-asymptotic levels measured here and still fails a sequence that does
+    pre-asymptotic levels of this study and still fails a sequence that does
     not converge (order 0, R >= 1), the upper bound 1.6 fails a sequence that
-    would claim second order. The finest level's GCI per sample is at most
-    0.094 (sample 2), so a bound read off these values would not be
-    meaningful beyond the order.
+    would claim second order. The finest level's GCI per sample is too large
+    for a bound read off these values to mean more than the order.
     """
     result = studies["time"]
     assert len({lv["cells"] for lv in result["levels"]}) == 1  # one mesh
@@ -78,7 +77,7 @@ def test_time_study_contracts_at_first_order_or_below(studies):
     assert rms[1] < rms[0] and worst[1] < worst[0], (rms, worst)
     order = result["observed_order"]["overall"]["value"]
     assert order is not None and 0.4 <= order <= 1.6, result["observed_order"]["overall"]
-    # the time error is small against the samples' spread from omega0 (first sample 1.46)
+    # the time error is small against the samples' spread from omega0 (the first sample's lead)
     assert rms[0] < 0.02
 
 
@@ -113,10 +112,10 @@ def test_mesh_study_flow_converges_while_the_fines_do_not(studies):
     """What the mesh study shows apart from the samples: the discharge's timing is mesh-converged.
 
     The flow is imposed at the outlet (a plug of fixed speed), so the time to
-    50 % discharged is set by it: the levels agree within 0.1 % (measured
-    0.3722, 0.3720, 0.3721 s), which a broken flow or level set on a finer
-    mesh would not. The samples all lie above omega0 (mass flow: the fines
-    gathered at the walls lead) on every level.
+    50 % discharged is set by it: the levels agree within 0.1 %, which a
+    broken flow or level set on a finer mesh would not. The samples all lie
+    above omega0 (mass flow: the fines gathered at the walls lead) on every
+    level.
     """
     result = studies["mesh"]
     times = [lv["discharge_time_s"] for lv in result["levels"]]

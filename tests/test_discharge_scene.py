@@ -4,7 +4,9 @@ The flow, the rheology, the energy balance, the free surface and the fines
 run coupled: solids and fines are conserved with the moving surface, funnel
 flow forms a central crater and mass flow keeps the surface nearly flat, and
 the run writes what a user opens (outlet.csv, maps, fields). The bounds come
-from the runs recorded in the comments (this machine, coarse resolution).
+from coarse runs on this machine, with a margin; what the runs give is in
+docs/theory.rst (*Silo flow regimes*, *The paper's findings*) and
+docs/verification.rst.
 """
 
 from __future__ import annotations
@@ -62,22 +64,21 @@ def _outlet(out):
 
 def test_funnel_flow_forms_a_crater_empties_and_conserves(funnel):
     out, s = funnel
-    # measured (992 cells, 1283 steps to 95 %, t = 5.24 s): stagnant share 0.177 (0.214 default,
-    # 0.236 fine: it grows with the mesh; mass flow 0.000); at 25 % the surface fell 30.3 mm at the
-    # centre line, 7.5 mm at the wall
+    # the stagnant share grows with the mesh, so the coarse mesh's is the smallest (docs/theory.rst, Silo
+    # flow regimes); the crater: at 25 % the surface has fallen far more at the centre line than at the wall
     assert s["stagnant_fraction_25"] > 0.15
     # funnel flow by the measure that compares silos (slower than 10 % of the bin's mean descent speed): at
-    # least a tenth of the bed at rest, where mass flow rests none (measured 0.162; it grows with the mesh,
-    # 0.199 default; the cylinder 0.353)
+    # least a tenth of the bed at rest, where mass flow rests none (it grows with the mesh; docs/theory.rst,
+    # Silo flow regimes)
     assert s["stagnant_fraction_25_bin"] > 0.1
     assert s["surface_drop_center_25_m"] > 3.0 * max(s["surface_drop_wall_25_m"], 1e-3)
     assert s["solids_conservation_error"] < 1e-10
     assert s["fines_conservation_error"] < 1e-10
     assert 0.0 <= s["omega_min"] and s["omega_max"] <= 1.0
-    # MODEL.md §6, finding 1: fines gather at the hopper walls below the shear zones (measured:
-    # the granular cells on the walls hold 1.55 times the mean fines fraction at 25 %)
+    # MODEL.md §6, finding 1: fines gather at the hopper walls below the shear zones (the fines fraction
+    # of the granular cells on the walls over the mean at 25 %; docs/theory.rst, The paper's findings)
     assert s["wall_fines_ratio_25"] > 1.1
-    assert s["hopper_wall_fines_ratio_25"] > 1.5  # 1.84 on the inclined walls only
+    assert s["hopper_wall_fines_ratio_25"] > 1.5  # on the inclined walls only
     # the crater's walls avalanche (the Coulomb bound of the rheology): the silo empties, no stall
     assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
     assert s["discharge_time_s"] is not None
@@ -91,9 +92,9 @@ def test_funnel_flow_forms_a_crater_empties_and_conserves(funnel):
 
 
 def test_outlet_composition_does_not_depend_on_the_numerical_air_viscosity(funnel, tmp_path_factory):
-    # MODEL.md §1: the air viscosity of FLOW_CLOSURE (1e-2 Pa s) only conditions the flow system.
-    # measured (coarse, first 30 %): the samples change by 6.8e-5 between 1e-2 and the physical
-    # 1.8e-5 Pa s (viscosity ratio 5.6e9), the stagnant share by 4e-7
+    # MODEL.md §1: the air viscosity of FLOW_CLOSURE (1e-2 Pa s) only conditions the flow system: the
+    # physical 1.8e-5 Pa s (viscosity ratio 5.6e9) moves the samples and the stagnant share far less than
+    # the bounds (coarse, first 30 %; docs/theory.rst, Silo flow regimes)
     out_ref, s_ref = funnel
     out, s = _run(
         tmp_path_factory, "short-funnel-r4.3-w0.20", "discharge.stop_fraction=0.3", "rheology.air_viscosity=1.8e-5"
@@ -108,17 +109,16 @@ def test_outlet_composition_does_not_depend_on_the_numerical_air_viscosity(funne
 
 def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     out, s = mass
-    # measured (1489 cells, 1016 steps to 95 %, t = 1.94 s): stagnant share 0.000; at 25 % the surface
-    # fell 44.3 mm at the centre line and 33.4 mm at the wall; solids and fines conserved to 5e-15
+    # mass flow: the whole bed moves (docs/theory.rst, Silo flow regimes)
     assert s["stagnant_fraction_25"] < 0.05 and s["stagnant_fraction_25_bin"] < 0.05
     assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
-    # MODEL.md §6, finding 2: fines gather along the inclined walls (measured: 1.42 times the
-    # mean fines fraction in the granular cells on the walls at 25 %)
+    # MODEL.md §6, finding 2: fines gather along the inclined walls (the fines fraction of the granular
+    # cells on the walls over the mean at 25 %; docs/theory.rst, The paper's findings)
     assert s["wall_fines_ratio_25"] > 1.3
-    assert s["hopper_wall_fines_ratio_25"] > 1.4  # 1.56 on the inclined walls only
-    assert s["solids_conservation_error"] < 5e-3  # the issue's bound; measured at round-off
+    assert s["hopper_wall_fines_ratio_25"] > 1.4  # on the inclined walls only
+    assert s["solids_conservation_error"] < 5e-3  # the issue's bound; the free surface conserves to round-off
     assert s["fines_conservation_error"] < 1e-4
-    # nearly flat: the centre line falls less than twice as far as the wall (funnel flow: 10 times)
+    # nearly flat: the centre line falls less than twice as far as the wall (funnel flow: over 3 times)
     drop_c, drop_w = s["surface_drop_center_25_m"], s["surface_drop_wall_25_m"]
     assert drop_w > 0.0 and drop_c < 2.0 * drop_w
     rows = _outlet(out)
@@ -137,10 +137,10 @@ def test_mass_flow_whole_discharge_conserves_solids_and_fines(mass):
     "deviation comes from): the wall layers and the converging flow's lead send the fines ahead",
 )
 def test_mass_flow_outlet_stays_within_15_percent_of_omega0_after_the_first_sample(mass):
-    # measured (coarse): 1.31, 1.26, 1.20 ... 0.79, 0.66, 0.45 (ratio 1.9: largest deviation 0.32; the
-    # inverse K law: 0.29; the deviation is proportional to K, and the band holds up to |K| = 1.1, under
-    # a third of the paper's 3.92; 0.8 on the default mesh); strict: a model that reproduces the finding
-    # turns this into a failure, to be moved to the passing tests
+    # the outlet runs fines-rich early and short of fines at the end, with the other size ratio and the
+    # inverse K law too; the deviation is proportional to K, and the band holds only at a fraction of the
+    # paper's |K| = 3.92, a smaller one on finer meshes (docs/theory.rst, The paper's findings); strict: a
+    # model that reproduces the finding turns this into a failure, to be moved to the passing tests
     y = np.array([r["normalized_fines"] for r in _outlet(mass[0])])
     assert np.max(np.abs(y[1:] - 1.0)) <= 0.15
 
@@ -148,10 +148,8 @@ def test_mass_flow_outlet_stays_within_15_percent_of_omega0_after_the_first_samp
 def test_mass_flow_outlet_stays_within_15_percent_at_the_k_calibrated_to_the_dem(tmp_path_factory):
     # MODEL.md §6 finding 2 with a K fitted to data: K is fitted to the DEM slab's funnel discharge (fipyseg
     # calibrate, coarse), then the same spheres discharge from the study's mass-flow hopper (dem-slab-mass; its
-    # DEM curve is not shared). measured (this machine, 60-66 s in all): K = -0.439, NRMSE 8.67 % in 9 coarse
-    # runs (the fit is flat: 8.7-8.9 % from -0.29 to -0.50; the flat curve 14.0 %); the mass hopper at it:
-    # 1.05, 1.06, 1.05 ... 0.97, 0.95, 0.89, largest deviation after the first sample 0.109 (default mesh at
-    # -0.44: 0.127; at -0.42: 0.104, 1.5 times the outlet speed 0.104); the paper's K there: 1.46 ... 0.05
+    # DEM curve is not shared). The fit is flat over a valley of K; the mass hopper at the fitted K stays
+    # within the band, at the paper's K far outside it (docs/theory.rst, The paper's findings; docs/dem.rst)
     cal = tmp_path_factory.mktemp("calibrate-dem") / "cal"
     reference = reference_curve("dem-slab-funnel")
     argv = ["calibrate", "--case", f"dem-slab-funnel={reference}", "--out", str(cal), *QUIET]
@@ -173,11 +171,10 @@ def test_mass_flow_outlet_stays_within_15_percent_at_the_k_calibrated_to_the_dem
     assert s["fraction_discharged"] >= 0.95 and s["stagnant_fraction_25"] < 0.05  # mass flow
     assert s["solids_conservation_error"] < 1e-10 and s["fines_conservation_error"] < 1e-10
     assert len(y) == 17 and np.max(np.abs(y[1:] - 1.0)) <= 0.15
-    # and the fines gather along the inclined walls, the finding's other half: measured 1.095 at -0.44 (1.055 at
-    # -0.25 and 1.122 at -0.57, the ends of the valley; 1.663 at the paper's K); without percolation 1.000
+    # and the fines gather along the inclined walls, the finding's other half, over the whole valley of the fit
+    # (without percolation the ratio stays at 1)
     assert s["hopper_wall_fines_ratio_25"] > 1.05
     # the scene takes the funnel's outlet speed (not measured in this hopper): the curve does not depend on it
-    # (measured at -0.42: 1.5 times the speed moves no sample by more than 0.0012)
     u = load_scene("dem-slab-mass").data["flow"]["outlet_velocity"]
     fast, _ = discharge(f"segregation.k_law_params.value={k}", f"flow.outlet_velocity={1.5 * u}")
     assert np.max(np.abs(fast - y)) < 0.01
@@ -199,15 +196,13 @@ def test_free_slip_mass_flow_outlet_is_the_percolation_lead_of_a_radial_flow(
 ):
     # With (effectively) free-slip walls the hopper's flow is Jenike's radial field, and the outlet
     # follows the ideal model of fipyseg.verification.radial_lead while the fines come from the
-    # hopper's initial content. measured (coarse; the paper's K): short planar 1.17, 1.12, 1.10 ...
-    # within 0.0030 of the model over its 10 samples (default mesh 0.0038), short axi (55 mL samples)
-    # 1.23, 1.16, 1.14 ... within 0.0049 over 8; K = -2.0, ratio 1.9 and omega0 = 0.05 (short planar)
-    # within 0.0015, 0.0019 and 0.0064. Later samples of the short silo leave the model (up to 0.25:
-    # the flat surface descends through the radial field, which the model does not follow). The tall
-    # silo's bin holds 79 % of the fill, which leaves as the model's plug: 1.12, 1.06, 1.05, 1.03,
-    # 1.01, then 1.00 ... 0.98, within 0.016 of the model over all 17 samples. The bounds leave room
-    # for the model's own simplifications: the percolation is vertical, its radial part >= cos 15 deg
-    # = 0.966, which is worth up to 0.006 on a lead of 0.17 (the fine mesh: 0.0070, default 0.0038).
+    # hopper's initial content (each run's distance from the model: docs/verification.rst, Mass flow in an
+    # ideal hopper: the lead of the fines). Later samples of the short silo leave the model (the flat
+    # surface descends through the radial field, which the model does not follow). The tall silo's bin
+    # holds 79 % of the fill, which leaves as the model's plug, so the model covers all its samples. The
+    # bounds leave room for the model's own simplifications: the percolation is vertical, its radial
+    # part >= cos 15 deg = 0.966, which is worth up to 0.006 on a lead of 0.17 (the difference does not
+    # shrink with the mesh).
     from fipyseg.verification import radial_lead_for_scene
 
     sets = ["flow.slip_length=1.0", "output.fields=false", f"geometry.axisymmetric={str(axisymmetric).lower()}"]
@@ -225,8 +220,8 @@ def test_free_slip_mass_flow_outlet_is_the_percolation_lead_of_a_radial_flow(
 def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
     # MODEL.md §6, finding 3 (the part reproduced): once the material first above the outlet has
     # left, the outlet runs short of fines while fines gather in the stagnant zones, and they come
-    # out at the end. measured: 1.41 1.17 1.11 1.08 1.04 0.90 0.83 0.82 0.75 0.69 0.63 0.58 0.57
-    # 0.66 0.98 1.32 1.71 (normalised fines; the first samples are fines-rich, not coarse)
+    # out at the end (the first samples are fines-rich, not coarse; the curve: docs/theory.rst, The
+    # paper's findings)
     y = [r["normalized_fines"] for r in _outlet(funnel[0])]
     middle = min(y[5:13])  # 28-72 % discharged
     assert middle < 0.8
@@ -240,8 +235,8 @@ def test_funnel_flow_outlet_turns_coarse_then_fines_rise_at_the_end(funnel):
     "whose bed flows at any outlet speed (docs/theory.rst, the cylindrical silos)",
 )
 def test_planar_funnel_flow_outlet_runs_coarse_first(funnel):
-    # measured (coarse): 1.41, 1.17, 1.11, 1.08, 1.04, then 0.90 ...; strict: a planar model that gives
-    # the paper's coarse start turns this into a failure
+    # the first samples are fines-rich on every mesh (docs/theory.rst, The paper's findings); strict: a
+    # planar model that gives the paper's coarse start turns this into a failure
     y = [r["normalized_fines"] for r in _outlet(funnel[0])]
     assert y[0] < 1.0 and max(y[1:5]) < 0.95
 
@@ -253,15 +248,15 @@ def test_axisymmetric_funnel_flow_outlet_runs_coarse_first_and_fines_last(tmp_pa
     # The first sample still holds the material first above the outlet; its excess shrinks with
     # the mesh. The last samples (89 and 94 % discharged) hold the trapped fines; which of the two
     # holds more depends on details of the discretisation (the gravity force's face density moves
-    # the 16th sample between 1.4 and 2.1 on this coarse mesh), so the last one is asserted and
+    # the 16th sample a long way on this coarse mesh), so the last one is asserted and
     # both against the coarse middle
     out, s = _run(tmp_path_factory, "short-funnel-r4.3-w0.20", "geometry.axisymmetric=true", "output.fields=false")
     assert s["fraction_discharged"] >= 0.95 and s["stop_reason"] == "95% of the solids discharged"
     assert s["solids_conservation_error"] < 1e-10 and s["fines_conservation_error"] < 1e-10
     # 1 % of the outlet speed is 1.5 times the cylinder bin's mean descent speed (0.68 % of the outlet
     # speed), so a plug-flowing bin would count as stagnant in the first measure; the second counts
-    # what moves slower than a tenth of that descent speed: at least a quarter of the bed (measured 0.353,
-    # 0.419 default; planar 0.162)
+    # what moves slower than a tenth of that descent speed: at least a quarter of the bed (docs/theory.rst,
+    # Silo flow regimes)
     assert s["stagnant_fraction_25"] > 0.5
     assert s["stagnant_fraction_25_bin"] > 0.25
     y = [r["normalized_fines"] for r in _outlet(out)]
@@ -269,8 +264,8 @@ def test_axisymmetric_funnel_flow_outlet_runs_coarse_first_and_fines_last(tmp_pa
     assert y[0] < 1.3 and max(y[1:13]) < 0.95  # coarse from the second sample to 72 % discharged
     assert min(y) < 0.6
     assert y[-1] > 1.5 and min(y[-2:]) > max(y[1:13]) + 0.3  # the fines come out at the end
-    # the fines above the hopper wall at 25 % (measured: 1.28 on the inclined walls; 1.13 on all
-    # walls, diluted by the resting material on the cylinder's wall)
+    # the fines above the hopper wall at 25 %, on the inclined walls (on all walls the resting material on
+    # the cylinder's wall dilutes them)
     assert s["hopper_wall_fines_ratio_25"] > 1.15
 
 
@@ -280,9 +275,9 @@ def _max_deviation(out, samples: int) -> float:
 
 
 def test_funnel_flow_segregates_more_at_the_outlet_than_mass_flow(funnel, mass):
-    # MODEL.md §6, finding 3, over the first 30 % discharged (5 samples).
-    # measured: funnel 0.408, mass 0.307. Over its whole discharge the mass-flow silo deviates by
-    # 0.549, in its last sample (the fines are spent)
+    # MODEL.md §6, finding 3, over the first 30 % discharged (5 samples; docs/theory.rst, The paper's
+    # findings). Over its whole discharge the mass-flow silo deviates most in its last sample (the fines
+    # are spent)
     funnel_dev = _max_deviation(funnel[0], 5)
     mass_dev = _max_deviation(mass[0], 5)
     assert funnel_dev > 1.2 * mass_dev
@@ -296,8 +291,7 @@ def funnel_cases(tmp_path_factory):
 
 
 def test_outlet_segregation_grows_with_size_ratio_and_falls_with_omega0(funnel, funnel_cases):
-    # MODEL.md §6, finding 3, over the first three samples. measured (coarse): ratio 4.3 0.408 against
-    # ratio 1.9 0.283 (omega0 0.2); omega0 0.05 0.573, 0.2 0.408, 0.5 0.126 (ratio 4.3)
+    # MODEL.md §6, finding 3, over the first three samples (docs/theory.rst, The paper's findings)
     dev = {name: _max_deviation(out, 3) for name, out in funnel_cases.items()}
     base = _max_deviation(funnel[0], 3)
     assert base > 1.2 * dev["short-funnel-r1.9-w0.20"]
@@ -305,10 +299,8 @@ def test_outlet_segregation_grows_with_size_ratio_and_falls_with_omega0(funnel, 
 
 
 def test_tall_silo_has_a_transient_a_pseudo_steady_stage_and_a_final_transient(tmp_path_factory):
-    # MODEL.md §6, finding 4 (paper: the pseudo-steady stage from about 18 % to about 78 %).
-    # measured (tall-funnel-r4-w0.20, 1449 cells, 2421 steps to 95 %, 39 s with the other core busy):
-    # 1.17 1.04 1.01 1.01 1.02 1.02 1.03 1.04 1.04 1.04 1.04 1.04 1.04 1.03 0.97 0.70 0.40; the stage
-    # within 15 % of omega0 runs from 5.6 % to 83.3 % discharged
+    # MODEL.md §6, finding 4 (paper: the pseudo-steady stage from about 18 % to about 78 %; the stages of
+    # this model: docs/theory.rst, The paper's findings)
     out, s = _run(tmp_path_factory, "tall-funnel-r4-w0.20")
     assert s["fraction_discharged"] >= 0.95
     assert s["solids_conservation_error"] < 1e-10 and s["fines_conservation_error"] < 1e-10
@@ -405,7 +397,6 @@ def test_maps_are_drawn_at_the_chosen_fractions(tmp_path_factory):
 
 
 def test_axisymmetric_discharge_takes_55_ml_samples(tmp_path_factory):
-    # measured (coarse, 763 cells): first sample at 0.05495 of the ~1 L fill, conservation ~1e-15
     from fipyseg.geometry import preset_info
 
     out, s = _run(

@@ -23,7 +23,7 @@ def test_sheared_column_example_converges(tmp_path):
     results = ex.main(["--sizes", "50", "100", "--out", str(tmp_path)])
     assert (tmp_path / "sheared_column.png").exists()
     assert results[1]["l1_half"] < results[0]["l1_half"]  # refinement helps
-    assert abs(results[1]["t_complete"] / results[1]["t_exact"] - 1) < 0.15  # 0.11 measured at 100 cells
+    assert abs(results[1]["t_complete"] / results[1]["t_exact"] - 1) < 0.15  # smeared fronts at 100 cells
 
 
 def test_custom_k_law_example_registers_and_runs():
@@ -35,7 +35,7 @@ def test_custom_k_law_example_registers_and_runs():
     # (1 - omega)^2 < 1 weakens percolation: segregation takes longer
     assert times["power"] > times["constant"] > 0
     # exact: S = q t / H reaches 0.95 at 0.95 H / q; on 40 cells the smeared fronts
-    # arrive late by 14 % (refinement study: +9 % at 50 cells, +2.5 % at 100)
+    # arrive late (less so on finer meshes)
     assert times["constant"] == pytest.approx(0.95 * 0.05 / (3.9 * 2.24e-3 * (1 - 0.521 / 2.24) * 10), rel=0.2)
 
 

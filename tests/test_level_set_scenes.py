@@ -25,7 +25,8 @@ def test_scenes_lists_the_level_set_presets(capsys):
         assert "level set" in line
 
 
-#: measured at the coarse resolution (cell size 0.04 m), see docs/verification.rst
+#: the coarse resolution (cell size 0.04 m): the meshes' cell counts and the L1 bounds of
+#: tests/physics/test_level_set.py (docs/verification.rst, Conservative level set)
 COARSE = {"zalesak": {"cells": 1180, "l1": 0.0123}, "vortex": {"cells": 1476, "l1": 0.0142}}
 
 
@@ -141,7 +142,7 @@ def test_interrupted_vortex_resumes_to_the_same_result(tmp_path, monkeypatch):
     original = SweepManager.advance_one
 
     def stop_at_step_47(self, dt):
-        if self.step == 47:  # t ~ 0.8 s, seven steps after the checkpoint of step 40
+        if self.step == 47:  # seven steps after the checkpoint of step 40
             raise KeyboardInterrupt
         return original(self, dt)
 

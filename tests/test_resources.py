@@ -30,7 +30,7 @@ from fipyseg.scene import SCENE_PRESETS, load_scene, validate_scene
 
 DISCHARGE = "short-funnel-r4.3-w0.20"
 
-#: the estimate is within this factor of gmsh's cell count (measured: within 4 % on these cases)
+#: the estimate is within this factor of gmsh's cell count (a margin over its error on these cases)
 CELL_FACTOR = 1.10
 
 

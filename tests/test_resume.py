@@ -32,7 +32,7 @@ from fipyseg.runner import CHECKPOINT, RunInterruptedError, build_run, resume_sc
 from fipyseg.scene import load_scene
 
 SETS = ["geometry.cells_high=40", "output.checkpoint_steps=10", "output.checkpoint_seconds=0"]
-#: a coarse funnel-flow discharge to 30 % (310 steps, about 6 s), a checkpoint every 40 steps
+#: a coarse funnel-flow discharge to 30 %, a checkpoint every 40 steps
 DISCHARGE = "short-funnel-r4.3-w0.20"
 DISCHARGE_SETS = [
     "discharge.stop_fraction=0.3",

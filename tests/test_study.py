@@ -15,7 +15,7 @@ from fipyseg.outdir import staging_dir
 from fipyseg.scene import load_scene
 from fipyseg.study import RunSpec, StudyProgressObserver, run_folder, run_study, validate_specs
 
-#: a sheared column of 20 x 2 cells: a whole run in about a second
+#: a sheared column of 20 x 2 cells: a cheap whole run
 TINY = ("geometry.cells_high=20", "output.figures=false", "output.fields=false")
 #: a fixed step that one sweep cannot converge: the first step fails
 BROKEN = (*TINY, "time.adaptive=false", "time.max_sweeps=1")

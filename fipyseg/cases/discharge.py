@@ -34,7 +34,7 @@ def is_discharge(resolved: dict[str, Any], geometry: Any) -> bool:
 
 
 #: ``t_end = "auto"`` of a discharge, in steady discharge times (fill volume over the outlet rate):
-#: the coarse funnel-flow silo needs 2.1, the default one more than 3 (its outlet draws air late on)
+#: a funnel-flow silo needs several, the more the finer its mesh (its outlet draws air late on)
 END_FACTOR = 5.0
 
 

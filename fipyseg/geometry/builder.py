@@ -51,8 +51,8 @@ WALL_GRADING_CELLS = 3.0
 
 #: Meshes expected (:func:`estimate_cells`) to have more cells than this are
 #: generated in a child process, which a Ctrl-C stops at once; smaller ones,
-#: about a second of gmsh on one core (20,000 cells a second with the
-#: smoothing passes of :func:`build_mesh`), in this process.
+#: which gmsh meshes in a moment on one core (with the smoothing passes of
+#: :func:`build_mesh`), in this process.
 IN_PROCESS_CELLS = 20_000
 
 _ELEMENTS = ("triangle", "quad")

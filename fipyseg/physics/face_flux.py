@@ -36,7 +36,8 @@ FiPy's SciPy matrices it writes the values of a sparsity pattern computed
 once per mesh (one ``numpy.bincount`` over the face and cell coefficients),
 where FiPy's sum of two terms builds four face matrices and a diagonal, adds
 them and zeroes its cached matrices entry by entry at every assembly
-(0.3-0.4 ms instead of 7-12 ms a sweep on the default silo mesh;
+(a small fraction of that sum's time a sweep; both times on the default
+silo mesh: docs/performance.md, *Where the default scene's time goes*;
 ``tests/physics/test_face_flux.py`` checks the matrix and the right-hand
 side against that sum). Under another
 FiPy solver suite, or with boundary conditions, it assembles through the two

@@ -211,10 +211,10 @@ class ArtoniRheology(Rheology, name="artoni"):
     (:meth:`coulomb_viscosity`; ``p`` and ``gamma_dot`` lagged, from the last
     flow sweep). The law alone has no yield: material at rest is at the cap
     however steep its free surface, so a funnel-flow crater keeps vertical
-    walls and the outlet draws air (measured: a coarse funnel-flow discharge
-    slowed down after a quarter discharged and had reached 50 % after 2793
-    steps). Under the bound a face steeper than the friction angle yields and
-    avalanches, while deep static material (high ``p``, small shear rate)
+    walls and the outlet draws air (a coarse funnel-flow discharge without
+    the bound slows down early on and takes far more steps to reach 50 %
+    discharged). Under the bound a face steeper than the friction angle
+    yields and avalanches, while deep static material (high ``p``, small shear rate)
     keeps the capped viscosity. Requires then ``shear_rate`` and ``pressure``.
 
     ``coupling = "one_way"`` (the paper): ``dbar`` is the mean diameter of the

@@ -11,7 +11,8 @@ the initial field.
   (0.5, 0.5) m. The domain is the disk of radius 0.5 m about the centre of
   rotation, so that the rotation is tangential to the boundary and nothing
   leaves: on the unit square the tanh tail of phi is carried out through
-  the sides (0.7 % of the area at h = 1/25).
+  the sides, beyond the area bound (docs/verification.rst, *Conservative
+  level set: Zalesak's disk and the single vortex*).
 - ``vortex``: the single vortex of Rider & Kothe (1998) on the unit square,
   ``psi = sin^2(pi x) sin^2(pi y) cos(pi t / T) / pi``, a disk of radius
   0.15 m at (0.5, 0.75) m, reversed at T / 2 (T = 2 s by default).

@@ -1,8 +1,7 @@
 """Granular energy balance (fipyseg.physics.energy), MODEL.md eq. (6), against exact solutions.
 
-Numbers quoted in comments were measured on this machine when the tests were
-written; every bound is either a round-off bound or the measured error with
-a margin of less than 1.5x.
+Every bound is either a round-off bound or the error of the refinement study
+run on this machine when the test was written, with a margin of less than 1.5x.
 """
 
 from __future__ import annotations
@@ -84,7 +83,7 @@ def test_sqrt_chord_mean():
 # -- 1. homogeneous simple shear: production = dissipation ------------------------------------
 @pytest.mark.parametrize("shear_rate", [10.0, 50.0])
 def test_simple_shear_newton_converges_to_the_root(shear_rate):
-    # measured: 9 sweeps at 10 1/s and 7 at 50 1/s from theta = 0.1, relative error 2e-16
+    # Newton from theta = 0.1 reaches the root to round-off within the sweep budget
     silo = column(3, 3e-3, nx=3)
     given = _Given(shear_rate=shear_rate)
     rheo = ArtoniRheology(cap="hard")
@@ -138,7 +137,8 @@ def test_without_rheology_production_from_the_viscosity_field():
 
 def test_simple_shear_picard_does_not_converge():
     # the Picard map theta -> P(theta) / (z(theta)/theta) has slope -(theta*/theta + 1/2) ~ -14 at
-    # the root: measured 0.0712 -> 0.0722 -> 0.0592 -> 1.28, then it cycles between theta_min and 6.9e3
+    # the root: the iterates move away from it even from next to it, then cycle between theta_min and
+    # far above the root
     silo = column(1, 1e-3)
     given = _Given(shear_rate=10.0)
     rheo = ArtoniRheology(cap="hard")
@@ -146,7 +146,7 @@ def test_simple_shear_picard_does_not_converge():
     manager(silo, given, energy, rheo, dt=1.0)
     n, r = sweep_to_convergence(energy, math.inf, tol=1e-8, max_sweeps=40)
     assert n == 40 and r > 0.5
-    # and Newton from the same start, undamped too, converges (measured 4 sweeps)
+    # and Newton from the same start, undamped too, converges
     silo = column(1, 1e-3)
     rheo = ArtoniRheology(cap="hard")
     energy = GranularEnergy(rheology=rheo, theta_initial=0.0712, max_increase=1e300)
@@ -157,8 +157,8 @@ def test_simple_shear_picard_does_not_converge():
 
 def test_undamped_newton_cycles_and_damping_fixes_it():
     # from theta = 0.1 the undamped Newton step lands in the capped region (dP/dtheta = 0),
-    # measured 0.1 -> 0.0387 -> 23.4 -> 7.79 -> ... -> 0.0401 -> 23.0: a cycle;
-    # max_increase = 2 converges (measured 9 sweeps: 0.0387 -> 0.0774 -> 0.067 -> ... -> 0.0713)
+    # from where the iterates jump between it and far above the root: a cycle; max_increase = 2
+    # limits the jump out of it, and the sweeps converge
     counts = {}
     for max_increase in (1e300, 2.0):
         silo = column(1, 1e-3)
@@ -189,8 +189,8 @@ def layer_error(ny: int, kappa0: float = 1.0, zeta0: float = 1.0) -> tuple[float
 
 
 def test_conduction_dissipation_layer_second_order():
-    # measured: 6.35e-3 (10), 1.73e-3 (20), 4.51e-4 (40), 1.15e-4 (80 cells); orders 1.87, 1.94, 1.97;
-    # 15 Picard sweeps of the conduction coefficient at every resolution
+    # second order (the orders approach 2 under refinement); the Picard sweeps of the conduction
+    # coefficient do not grow with the resolution
     errors, sweeps = {}, {}
     for ny in (10, 20, 40, 80):
         errors[ny], sweeps[ny] = layer_error(ny)
@@ -201,7 +201,7 @@ def test_conduction_dissipation_layer_second_order():
 
 
 def test_layer_with_other_coefficients():
-    # ell changes with kappa0 / zeta0; measured 4.51e-4 at 40 cells for (4, 0.5), as for (1, 1): L / ell is the same
+    # ell changes with kappa0 / zeta0; the error at 40 cells for (4, 0.5) is that of (1, 1): L / ell is the same
     err, _ = layer_error(40, kappa0=4.0, zeta0=0.5)
     assert err < 6e-4
 
@@ -224,8 +224,8 @@ def decay_error(n_steps: int, t_end: float, theta0: float, zeta0: float, velocit
 @pytest.mark.parametrize("velocity", [None, (0.3, -0.7)])
 def test_transient_decay_first_order(velocity):
     # (3/2) d theta/dt = -zeta0 theta^1.5 / d: theta = (theta0^-1/2 + zeta0 t / (3 d))^-2.
-    # implicit Euler; measured relative errors at t = 10 ms (about one decay time 3 d / sqrt(theta0)):
-    # 1.06e-1 (10), 5.42e-2 (20), 2.74e-2 (40 steps), orders 0.970, 0.985; the same with advection
+    # implicit Euler, relative errors at t = 10 ms (about one decay time 3 d / sqrt(theta0)): first order,
+    # the same with advection
     t_end, theta0, zeta0 = 0.01, 0.1, 1.0
     errors = {n: decay_error(n, t_end, theta0, zeta0, velocity) for n in (10, 20, 40)}
     orders = [math.log2(errors[a] / errors[2 * a]) for a in (10, 20)]

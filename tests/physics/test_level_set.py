@@ -97,8 +97,8 @@ def vortex(tmp_path_factory) -> list[dict]:
     return rows
 
 
-#: L1 shape errors (m^2) at coarse / default, about 15 % above the measured ones (docs/verification.rst):
-#: zalesak 1.068e-2, 6.02e-3; vortex 1.238e-2, 5.23e-3
+#: L1 shape errors (m^2) at coarse / default, about 15 % above those of the runs in docs/verification.rst
+#: (Conservative level set: Zalesak's disk and the single vortex)
 L1_BOUNDS = {"zalesak": (0.0123, 0.0069), "vortex": (0.0142, 0.0060)}
 
 
@@ -150,8 +150,8 @@ def test_fitted_diffusion_keeps_the_profile_steady(tmp_path):
         change[diffusion] = interface_errors(ls.mesh.mesh, new, ls.phi_initial)
         assert change[diffusion]["area_error"] < 1e-13  # conservative
         assert new.min() > -1e-12 and new.max() < 1.0 + 1e-6
-    # measured at h = 0.04 m after 100 pseudo-steps: L1 6.6e-4 (fitted) against 1.07e-2 (plain);
-    # contour area 0.15 % against 6.4 % (the plain scheme widens the profile to about 2 eps)
+    # at h = 0.04 m after 100 pseudo-steps the fitted scheme's errors are an order of magnitude below the
+    # plain one's, in L1 and in the contour area (the plain scheme widens the profile to about 2 eps)
     assert change["fitted"]["shape_error_l1"] < 1e-3 < 9e-3 < change["plain"]["shape_error_l1"]
     assert change["fitted"]["area_error_contour"] < 3e-3 < 3e-2 < change["plain"]["area_error_contour"]
 
@@ -162,10 +162,10 @@ def test_reinitialisation_keeps_a_silo_bed_at_rest(tmp_path, axisymmetric):
 
     The normal comes from the face gradient in the plane of the mesh. FiPy's own face gradient adds
     phi / r to the radial part on axisymmetric meshes (FiPy issue #547), which weakened the
-    compression next to the axis. Measured on this coarse mesh after 300 re-initialisations of 2
-    pseudo-steps, 20 mm and more below the surface: phi changed by at most 9.1e-4 planar and 1.2e-3
-    axisymmetric (0.39 with FiPy's gradient, phi down to 0.61 next to the axis); the integral of
-    |phi - phi_0| over the mesh was 0.39 % and 0.47 % of the bed's volume (6.0 % with FiPy's).
+    compression next to the axis: with FiPy's gradient phi fell far below 1 next to the axis after
+    300 re-initialisations of 2 pseudo-steps on this coarse mesh; with the plane gradient phi 20 mm
+    and more below the surface and the integral of |phi - phi_0| stay within the bounds below, planar
+    and axisymmetric alike.
     """
     geometry = preset_geometry("short-funnel", "coarse", axisymmetric=True if axisymmetric else None)
     silo = make_mesh(geometry, tmp_path)
@@ -418,7 +418,7 @@ def test_fines_carried_by_the_phase_flux_stay_uniform_bounded_and_conserved(tmp_
     w = np.asarray(species.omega.value)
     # exact where the material is; cells near the transient-term floor phi_floor
     # (next to empty air) hold no fines worth counting and only stay within [0, 1]
-    # measured: 8e-13 where phi > 1e-6, 2e-5 where phi > 1e-8 (phi_floor = 1e-12)
+    # (phi_floor = 1e-12: omega is exact to round-off where phi > 1e-6, not where phi is nearer the floor)
     granular = phi > 1e-6
     assert np.abs(w[granular] - 0.3).max() < 1e-10
     assert w.min() >= 0.0 and w.max() <= 1.0

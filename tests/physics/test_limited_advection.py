@@ -5,17 +5,17 @@ Verified against exact solutions (docs/verification.rst, "Limited advection"):
 - solid-body rotation of a smooth bump of omega on triangles (a quarter
   revolution, exact: the rotated bump), at CFL 0.2 so that the spatial
   error dominates implicit Euler's: the L1 error and its order against
-  upwind's. Measured: upwind 0.447, 0.269 (order 0.73); van Leer 0.127,
-  0.0565 (order 1.17) at cell sizes 0.04, 0.02 m;
+  upwind's at cell sizes 0.04, 0.02 m;
 - the same rotation of a slotted disk of omega in {0, 1} at CFL 0.8 and 4:
   bounded to 1e-9 (a converged iterate outside [0, 1] turns the faces about
-  the offending cells first order for the rest of the step; at most 9 of
-  1810 at CFL 0.8, 13 at CFL 4), conservative, and more accurate than
-  upwind: L1 0.0488 against 0.0629 at CFL 0.8; at CFL 4, where the limiter
-  is scaled down by the faces' Courant numbers, 0.0599 against 0.0709;
+  the offending cells first order for the rest of the step; few faces in a
+  step), conservative, and more accurate than upwind in L1, at CFL 0.8 and
+  at CFL 4, where the limiter is scaled down by the faces' Courant numbers;
 - the Gray-Thornton sheared column (shocks of the percolation flux, which
   the limited scheme reconstructs too): mean |omega - exact| at 100 cells
-  0.0141 upwind, 0.0071 van Leer, 0.0082 minmod.
+  against upwind's.
+
+The errors each case gives are in that section of docs/verification.rst.
 """
 
 from __future__ import annotations
@@ -204,7 +204,7 @@ def test_gray_thornton_shocks_are_sharper_and_bounded(tmp_path):
     [([], 8), (["segregation.advection=van_leer"], 12), (["segregation.advection=minmod", "time.target_sweeps=5"], 5)],
 )
 def test_limited_scenes_default_to_a_larger_sweep_target(tmp_path, sets, expected):
-    # the limited scheme needs 4-5 sweeps a step however small the step: with the usual 8 the
-    # step could only grow at 4 or fewer, and a fine funnel-flow silo's step fell to 6e-5 s
+    # however small the step, the limited scheme needs about as many sweeps a step as the usual target
+    # of 8 lets the step grow at (4 or fewer): with 8, a fine funnel-flow silo's step kept falling
     run = make_run(tmp_path, "sheared-column", sets, "coarse")
     assert run.manager.time.target_sweeps == expected

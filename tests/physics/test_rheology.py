@@ -303,7 +303,7 @@ def test_couette_flow_mu_i_and_energy_coupled(tmp_path):
     # plane Couette at a uniform pressure p0: the linear profile is the solution for any uniform
     # eta, so eta = mu(I) p0 / sqrt(gd^2 + gm^2) and theta = (eta gd^2 d / (zeta0 rho))^(2/3) exactly.
     # The flow reads the viscosity field, the rheology the flow's shear rate and pressure (lagged),
-    # the energy both. Measured: 6 coupled sweeps, relative errors 2e-11 (eta), 1e-11 (theta).
+    # the energy both. The coupled sweeps converge to the exact eta and theta, well within the bounds below.
     height, width, lid, p0 = 0.01, 0.0025, 0.1, 500.0
     silo = make_mesh(ColumnGeometry(height, width, 8, 2), tmp_path / "couette")
     flow = NavierStokes(

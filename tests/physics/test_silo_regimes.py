@@ -65,9 +65,8 @@ def flow_run(
     [("short-funnel", "funnel"), ("short-mass", "mass")],
 )
 def test_one_closure_gives_funnel_and_mass_flow(tmp_path, preset, regime_kind):
-    # measured (coarse, planar, one flow sweep every 5 steps, friction limit 0.5): stagnant share
-    # 0.177 in funnel flow and 0.000 in mass flow; with the fines at the default resolution 0.214 and
-    # 0.000, fine 0.236 in funnel flow (the coarse mesh gives the smallest stagnant zone)
+    # coarse, planar, one flow sweep every 5 steps, friction limit 0.5: the coarse mesh gives the smallest
+    # stagnant zone in funnel flow, mass flow none (docs/theory.rst, Silo flow regimes)
     outlet = {"outlet_mode": "flow_rate", "outlet_flow_rate": SHORT_FLOW_RATES[regime_kind]}
     run, flow, surface, sampler, regime = flow_run(tmp_path, preset, outlet=outlet, stop_fraction=0.26)
     run.run(30.0)
@@ -85,8 +84,8 @@ def test_one_closure_gives_funnel_and_mass_flow(tmp_path, preset, regime_kind):
 
 
 def test_closed_outlet_holds_the_material(tmp_path):
-    # measured: max granular speed 1.6e-7 m/s after 1 s with the outlet closed, 2.6e-8 of the solids
-    # carried out through the top by the air
+    # with the outlet closed the granular material creeps only, and what leaves is carried out through
+    # the top by the air (after 1 s: docs/verification.rst, Coupled silo checks)
     run, flow, surface, sampler, _ = flow_run(
         tmp_path, "short-funnel", outlet={"outlet_mode": "closed"}, stop_fraction=2.0, flow_every=1
     )
