@@ -72,7 +72,8 @@ def resolve_direct(name: str = "auto", environ: Mapping[str, str] | None = None,
     if cls is None:
         raise SceneError(field, f"unknown direct solver {name!r} (allowed: auto, {', '.join(BACKENDS)})")
     if not cls.is_available():
-        raise SceneError(field, f"the {name!r} solver cannot be used here: {cls.unavailable_reason()}")
+        reason = cls.unavailable_reason() or "it is not installed"
+        raise SceneError(field, f"the {name!r} solver cannot be used here: {reason}")
     return name
 
 

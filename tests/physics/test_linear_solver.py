@@ -83,7 +83,12 @@ def test_jacobi_bicgstab_is_scipys_iteration():
 
 def test_the_solver_is_chosen_by_name():
     import fipy as fp
+    from fipy.solvers import solver_suite
 
+    if solver_suite != "scipy":  # FiPy's matrices are another suite's: its own LU for both names
+        for method in ("bicgstab", "lu"):
+            assert not isinstance(make_transport_solver(method), DirectTransportSolver)
+        return
     assert isinstance(make_transport_solver("bicgstab"), JacobiBicgstabSolver)
     lu = make_transport_solver("lu")
     assert isinstance(lu, DirectTransportSolver) and not isinstance(lu, JacobiBicgstabSolver)

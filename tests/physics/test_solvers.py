@@ -275,6 +275,7 @@ def test_the_command_line_refuses_an_unusable_solver_and_a_run_records_its_own(c
     from fipyseg.cli import main
 
     monkeypatch.setattr(BACKENDS["petsc"], "is_available", classmethod(lambda cls: False))
+    monkeypatch.setattr(BACKENDS["petsc"], "unavailable_reason", classmethod(lambda cls: "petsc4py is not importable"))
     out = tmp_path / "run"
     base = ["run", "sheared-column", "--out", str(out), "--no-progress", "--set", "time.t_end=0.01"]
     one_line_error(capsys, [*base, "--set", "solver.direct=petsc"], "solver.direct", "petsc4py")
