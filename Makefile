@@ -119,7 +119,9 @@ petsc: $(STAMP)
 	  apt-get update -qq && $(APT_INSTALL) -qq $$pkgs; \
 	fi
 	@echo "Building petsc, petsc4py and mpi4py from PyPI: this takes about 10 minutes on 2 cores."
-	@$(PIP) install -q -e '.[petsc,dev]'
+	@# PETSc's configure takes the MPI's Fortran wrapper, which fails without gfortran: build without Fortran then
+	@fc=""; command -v gfortran >/dev/null 2>&1 || fc="--with-fc=0"; \
+	  PETSC_CONFIGURE_OPTIONS="$$PETSC_CONFIGURE_OPTIONS $$fc" $(PIP) install -q -e '.[petsc,dev]'
 	@$(BIN)/python -c "from petsc4py import PETSc; import mpi4py; \
 	  print('PETSc %d.%d.%d' % PETSc.Sys.getVersion(), 'and mpi4py', mpi4py.__version__, 'are installed')"
 
