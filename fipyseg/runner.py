@@ -17,13 +17,14 @@ import numpy as np
 
 from .build import build_submodels
 from .cases import Case, Run, cases_for
-from .core.observers import CheckpointObserver, ConservationObserver, Observer, ProgressObserver
+from .core.observers import Observer
 from .core.submodel import Submodel
 from .core.sweep import DEFAULT_TARGET_SWEEPS, SweepManager, TimeControl, read_checkpoint
 from .errors import RunInterruptedError, RunStoppedError, SceneError, TimeStepError, one_line
 from .geometry import make_mesh
+from .observers import CheckpointObserver, ConservationObserver, FieldWriter, ProgressObserver
 from .outdir import check_target, new_stage, publish, remove_stage, resolve_target, staging_dir
-from .output import FieldWriter, plot_cell_field, write_json
+from .output import plot_cell_field, write_json
 from .physics import FinesTransport
 from .scene import Scene, dump_toml, load_scene
 from .solvers import SolverService

@@ -183,7 +183,7 @@ def check_map_fractions(field: str, value: Any, stop_fraction: float) -> list[fl
             field,
             f"{fractions[-1]:g} is never reached: the run stops at discharge.stop_fraction = {stop_fraction:g}",
         )
-    from .discharge import FractionSnapshots
+    from .observers import FractionSnapshots
 
     # distinct file names and distinct snapshot keys
     n = len(fractions)
@@ -198,14 +198,8 @@ def discharge_observers(scene: Any, submodels: list[Any], omega0: float) -> dict
     ``submodels`` must hold a ``conservative_level_set`` (the solids ledger),
     a ``navier_stokes`` flow (the outlet speed) and a ``fines_transport``.
     """
-    from .discharge import (
-        DischargeStop,
-        FlowRegimeObserver,
-        FractionSnapshots,
-        OutletSampler,
-        SurfaceObserver,
-        bin_descent_speed,
-    )
+    from .discharge import bin_descent_speed
+    from .observers import DischargeStop, FlowRegimeObserver, FractionSnapshots, OutletSampler, SurfaceObserver
     from .physics import ConservativeLevelSet, FinesTransport, NavierStokes
 
     level_set = next(sm for sm in submodels if isinstance(sm, ConservativeLevelSet))

@@ -43,18 +43,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .core.observers import Observer
 from .errors import FipysegError, RunInterruptedError, RunStoppedError, SceneError
 
 if TYPE_CHECKING:  # the run machinery loads when a study starts
-    from .core.sweep import SweepManager
     from .scene import Scene
 
 __all__ = [
     "PROGRESS_MODES",
     "RunOutcome",
     "RunSpec",
-    "StudyProgressObserver",
     "check_names",
     "execute_run",
     "finished_result",
@@ -70,8 +67,6 @@ __all__ = [
 PROGRESS_MODES = ("auto", "rich", "lines", "none")
 #: wall time between two progress lines (mode ``"lines"``, s)
 LINE_SECONDS = 5.0
-#: wall time between two progress reports of a running run (s)
-REPORT_SECONDS = 0.5
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -289,51 +284,6 @@ def check_names(specs: Sequence[RunSpec]) -> None:
 
 
 # -- progress ------------------------------------------------------------------------------
-class StudyProgressObserver(Observer):
-    """Reports a running run's progress to the study: ``events.put((name, kind, data))``.
-
-    ``kind`` is ``"start"`` (``cells``, ``step``, ``done``) then ``"step"``
-    (``step``, ``done``) at most every :data:`REPORT_SECONDS`. ``done`` is
-    the share of the run done (0..1): the simulated time over the end time,
-    or for a discharge the share discharged over ``discharge.stop_fraction``
-    if that is further. It changes nothing in the run and keeps no state in
-    a checkpoint.
-    """
-
-    def __init__(self, name: str, events: Any, t_end: float, stop_fraction: float | None = None) -> None:
-        self.name = name
-        self.events = events
-        self.t_end = t_end
-        self.stop_fraction = stop_fraction
-        self._last = -math.inf
-
-    def done(self, run: SweepManager) -> float:
-        """Share of the run done (0..1)."""
-        share = run.t / self.t_end if self.t_end > 0 else 0.0
-        if self.stop_fraction:
-            outlet = next((ob for ob in run.observers if hasattr(ob, "fraction_discharged")), None)
-            if outlet is not None:
-                share = max(share, float(outlet.fraction_discharged) / self.stop_fraction)
-        return min(max(share, 0.0), 1.0)
-
-    def _put(self, kind: str, data: dict[str, Any]) -> None:
-        if self.events is None:
-            return
-        with contextlib.suppress(Exception):  # a report that cannot be delivered never stops the run
-            self.events.put((self.name, kind, data))
-
-    def on_start(self, run: SweepManager) -> None:
-        self._last = time.monotonic()
-        cells = int(run.mesh.mesh.numberOfCells)
-        self._put("start", {"cells": cells, "step": run.step, "done": self.done(run)})
-
-    def on_step(self, run: SweepManager) -> None:
-        now = time.monotonic()
-        if now - self._last >= REPORT_SECONDS:
-            self._last = now
-            self._put("step", {"step": run.step, "done": self.done(run)})
-
-
 def run_labels(specs: Sequence[RunSpec]) -> dict[RunSpec, str]:
     """The runs' names in the progress display: the name, or ``group/name`` if two groups share a name."""
     names = [s.name for s in specs]
@@ -422,7 +372,7 @@ class _Display:
         self.stream.flush()
 
     def event(self, name: str, kind: str, data: dict[str, Any]) -> None:
-        """A report of a running run (:class:`StudyProgressObserver`)."""
+        """A report of a running run (:class:`~fipyseg.observers.progress.StudyProgressObserver`)."""
         st = self.states.get(name)
         if st is None:
             return
@@ -491,11 +441,12 @@ def execute_run(
     """Make the result of ``spec`` in ``folder`` (reuse, continue or run it); never raises for a failed run.
 
     ``expected`` is its resolved scene (:func:`resolved_scene`); ``events``
-    a queue for :class:`StudyProgressObserver`'s reports (under ``label``,
+    a queue for :class:`~fipyseg.observers.progress.StudyProgressObserver`'s reports (under ``label``,
     default the run's name), or None. A keyboard interrupt is passed on
     (after the run has kept its checkpoint).
     """
     from .build import build_segregation
+    from .observers import StudyProgressObserver
     from .outdir import staging_dir
     from .runner import CHECKPOINT, resolve_t_end, resume_scene, run_scene
     from .scene import load_scene

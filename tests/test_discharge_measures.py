@@ -1,4 +1,4 @@
-"""Outlet sampling, the flow-regime measure and the NRMSE (fipyseg.discharge), MODEL.md §5."""
+"""Outlet sampling, the flow-regime measure and the NRMSE (fipyseg.discharge and its observers), MODEL.md §5."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from fipyseg.discharge import (
-    FlowRegimeObserver,
     bin_descent_speed,
     cut_samples,
     nrmse,
@@ -20,6 +19,7 @@ from fipyseg.discharge import (
     summary_of_samples,
     wall_fines_ratio,
 )
+from fipyseg.observers import FlowRegimeObserver
 
 
 def test_uniform_outflow_gives_equal_samples_at_omega0():
@@ -151,7 +151,7 @@ def test_read_curve_accepts_both_abscissa_names(tmp_path):
 def test_discharge_stop_on_fraction_and_on_a_stalled_outflow():
     from types import SimpleNamespace
 
-    from fipyseg.discharge import DischargeStop, OutletSampler
+    from fipyseg.observers import DischargeStop, OutletSampler
 
     record = {"solids": 0.0}
     sampler = OutletSampler(lambda: record["solids"], lambda: 0.0, lambda: 1.0, 0.2)

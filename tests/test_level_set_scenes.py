@@ -11,7 +11,8 @@ import pytest
 from fipyseg.cli import main
 from fipyseg.core.fields import FieldRegistry
 from fipyseg.geometry import DiskGeometry, make_mesh
-from fipyseg.output import FieldWriter, draw_interface, plot_cell_field
+from fipyseg.observers import FieldWriter
+from fipyseg.output import draw_interface, plot_cell_field
 from fipyseg.physics import ConservativeLevelSet
 
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -38,7 +38,7 @@ ROUND_OFF = 1e-9
 def measure(name: str, folder: Path) -> dict[str, object]:
     """Run case ``name`` into ``folder``; its pinned values (at full precision, not as the CSV files round them)."""
     from fipyseg.core.observers import Observer
-    from fipyseg.discharge import OutletSampler
+    from fipyseg.observers import OutletSampler
     from fipyseg.runner import run_scene
     from fipyseg.scene import load_scene
 

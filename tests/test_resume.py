@@ -16,17 +16,17 @@ import numpy as np
 import pytest
 
 from fipyseg.cli import main
-from fipyseg.core.observers import (
+from fipyseg.core.observers import Observer
+from fipyseg.core.submodel import Submodel
+from fipyseg.core.sweep import SweepManager, TimeControl
+from fipyseg.errors import SceneError, TimeStepError
+from fipyseg.observers import (
     CHECKPOINT_SHARE,
     FIRST_CHECKPOINT_S,
     CheckpointObserver,
     ConservationObserver,
-    Observer,
     checkpoint_interval,
 )
-from fipyseg.core.submodel import Submodel
-from fipyseg.core.sweep import SweepManager, TimeControl
-from fipyseg.errors import SceneError, TimeStepError
 from fipyseg.outdir import MARKER
 from fipyseg.runner import CHECKPOINT, RunInterruptedError, build_run, resume_scene, run_scene, staging_dir
 from fipyseg.scene import load_scene

@@ -11,9 +11,10 @@ import pytest
 from fipyseg import runner
 from fipyseg.core.observers import Observer
 from fipyseg.errors import RunInterruptedError, SceneError
+from fipyseg.observers import StudyProgressObserver
 from fipyseg.outdir import staging_dir
 from fipyseg.scene import load_scene
-from fipyseg.study import RunSpec, StudyProgressObserver, run_folder, run_study, validate_specs
+from fipyseg.study import RunSpec, run_folder, run_study, validate_specs
 
 #: a sheared column of 20 x 2 cells: a cheap whole run
 TINY = ("geometry.cells_high=20", "output.figures=false", "output.fields=false")

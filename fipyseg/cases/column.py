@@ -10,7 +10,8 @@ import numpy as np
 
 from ..errors import SceneError
 from ..geometry import ColumnGeometry
-from ..output import ColumnProfileObserver, SegregationIndexObserver, plot_column_profiles
+from ..observers import ColumnProfileObserver, SegregationIndexObserver
+from ..output import plot_column_profiles
 from ..verification import gray_thornton_profile
 from .base import Case
 

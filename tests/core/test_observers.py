@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from fipyseg.core.observers import ConservationObserver, ProgressObserver
+from fipyseg.observers import ConservationObserver, ProgressObserver
 
 
 class _Tty(io.StringIO):

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from fipyseg.core.sweep import SweepManager, TimeControl
-from fipyseg.discharge import DischargeStop, FlowRegimeObserver, OutletSampler
 from fipyseg.geometry import make_mesh, preset_info
+from fipyseg.observers import DischargeStop, FlowRegimeObserver, OutletSampler
 from fipyseg.physics import ArtoniRheology, ConservativeLevelSet, GranularEnergy, Mixture, NavierStokes
 from fipyseg.silo import DISCHARGE_TIME, FLOW_CLOSURE, GLASS_BEADS, SHORT_FLOW_RATES
 
