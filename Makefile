@@ -85,6 +85,7 @@ $(DOCS_STAMP): $(STAMP)
 	@touch $@
 
 docs: $(DOCS_STAMP)
+	$(BIN)/python -m fipyseg.cli_reference docs/generated/cli_reference.inc
 	$(BIN)/sphinx-build -q -b html docs docs/_build/html
 	@echo "Documentation is in docs/_build/html/index.html"
 

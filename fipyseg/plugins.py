@@ -150,5 +150,6 @@ def add_option(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="FILE.py|MODULE",
-        help="load a plugin's submodels, K laws, percolation or diffusion models first (repeatable)",
+        help="load a plugin's classes first (submodels, K laws, percolation and diffusion models, outlet laws, cases, "
+        "solver backends; repeatable)",
     )

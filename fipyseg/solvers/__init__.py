@@ -24,7 +24,7 @@ may name another backend for the flow alone. Under ``FIPY_SOLVERS=petsc``
 FiPy's matrices are PETSc's, and the transport equations use FiPy's own
 PETSc LU.
 
-A plugin can add a backend: subclass :class:`DirectSolver` and
+A plugin can add a backend: subclass :class:`~fipyseg.solvers.base.DirectSolver` and
 :func:`register_backend` it.
 """
 
