@@ -91,6 +91,9 @@ def _parser() -> _Parser:
     from .convergence import add_parser as add_convergence_parser
 
     add_convergence_parser(sub)
+    from .compare import add_parser as add_compare_parser
+
+    add_compare_parser(sub)
     from .stress import add_parser as add_stress_parser
 
     add_stress_parser(sub)
@@ -428,6 +431,10 @@ def main(argv: list[str] | None = None) -> int:
             from .convergence import main as convergence_main
 
             return convergence_main(args)
+        if args.command == "compare":
+            from .compare import main as compare_main
+
+            return compare_main(args)
         if args.command == "stress":
             from .stress import main as stress_main
 

@@ -239,6 +239,53 @@ Runs SCENE at levels that refine the mesh (--vary mesh), halve the time step (ti
      - –
      - load a plugin's classes first (submodels, K laws, percolation and diffusion models, outlet laws, cases, solver backends; repeatable)
 
+``fipyseg compare``
+~~~~~~~~~~~~~~~~~~~
+
+Runs every combination of the --grid values on every SCENE into DIR/runs/<scene>/<combination>/ (reused when the command is run again; combinations whose scene equals an earlier one's are skipped and listed), scores each outlet curve against the scene's reference (--reference, else the DEM mean of a DEM preset), and writes DIR/comparison.csv, comparison.md (ranked by NRMSE) and overlay_<scene>.png.
+
+.. code-block:: text
+
+   fipyseg compare [-h] --out DIR [--grid KEY=V1,V2,...] [--reference SCENE=FILE.csv] [--resolution {coarse,default,fine}] [--set KEY=VALUE] [--jobs N] [--no-progress] [--overwrite] [--plugin FILE.py|MODULE] SCENE [SCENE ...]
+
+.. list-table::
+   :header-rows: 1
+   :widths: 30 14 56
+
+   * - argument
+     - default
+     - meaning
+   * - ``SCENE``
+     - required
+     - preset names or FILE.toml (see 'fipyseg scenes')
+   * - ``--out DIR``
+     - required
+     - the comparison's folder (never the current folder); an earlier comparison of the same settings is continued
+   * - ``--grid KEY=V1,V2,...``
+     - –
+     - a scene key and the values to try (repeatable: every combination runs), e.g. segregation.percolation=combined,fan
+   * - ``--reference SCENE=FILE.csv``
+     - –
+     - the reference outlet curve of SCENE (columns mass_discharged,normalized_fines); default: the DEM mean of a DEM preset
+   * - ``--resolution {coarse,default,fine}``
+     - –
+     - the resolution of every run (default 'default', or the scene.resolution a scene file records)
+   * - ``--set KEY=VALUE``
+     - –
+     - override a scene value in every run, e.g. discharge.stop_fraction=0.5
+   * - ``--jobs N``
+     - –
+     - runs at once (default: min(runs, CPU count))
+   * - ``--no-progress``
+     - –
+     - no progress display
+   * - ``--overwrite``
+     - –
+     - replace an earlier comparison of other settings in DIR
+   * - ``--plugin FILE.py|MODULE``
+     - –
+     - load a plugin's classes first (submodels, K laws, percolation and diffusion models, outlet laws, cases, solver backends; repeatable)
+
 ``fipyseg stress``
 ~~~~~~~~~~~~~~~~~~
 
