@@ -81,27 +81,54 @@ SCHEMA: dict[str, dict[str, Param]] = {
             0.0,
             1e3,
             unit="m/s^2",
-            doc="|g| (g points along -y): the flow's body force, the rheology's theta* and the void percolation, "
-            "unless flow.gravity or rheology.gravity sets its own",
+            doc=r":math:`|\mathbf g|` (:math:`\mathbf g` along :math:`-y`): the flow's body force, the rheology's "
+            r":math:`\theta^*` and the void percolation, unless ``flow.gravity`` or ``rheology.gravity`` gives its own",
         ),
         "resolution": Param(
             None,
             str,
             choices=tuple(RESOLUTIONS),
-            doc="the resolution the geometry values are at (every run records it): a geometry.kind table is then "
-            "meshed as written, a geometry.preset taken at this resolution, and --resolution must agree",
+            doc="the resolution the geometry values are at (see ``[geometry]``); default: none, the values are at "
+            "``default`` and ``--resolution`` scales them. Every run records it in ``scene.toml``: a "
+            "``geometry.kind`` table is then meshed as written, a ``geometry.preset`` taken at this resolution, and "
+            "``--resolution`` must agree",
         ),
     },
     "mixture": {
-        "d_fine": Param(0.521e-3, float, 0.0, 1.0, open_low=True, unit="m", doc="fine diameter"),
-        "d_coarse": Param(2.24e-3, float, 0.0, 1.0, open_low=True, unit="m", doc="coarse diameter"),
-        "omega0": Param(0.2, float, 0.0, 1.0, open_low=True, open_high=True, doc="initial fines mass fraction"),
-        "rho_bulk": Param(1450.0, float, 0.0, 1e5, open_low=True, unit="kg/m^3", doc="bulk density"),
+        "d_fine": Param(0.521e-3, float, 0.0, 1.0, open_low=True, unit="m", doc=":math:`d_f`, the fine diameter"),
+        "d_coarse": Param(2.24e-3, float, 0.0, 1.0, open_low=True, unit="m", doc=":math:`d_c`, the coarse diameter"),
+        "omega0": Param(
+            0.2,
+            float,
+            0.0,
+            1.0,
+            open_low=True,
+            open_high=True,
+            doc=r":math:`\omega_0`, the initial fines mass fraction",
+        ),
+        "rho_bulk": Param(
+            1450.0,
+            float,
+            0.0,
+            1e5,
+            open_low=True,
+            unit="kg/m^3",
+            doc="bulk density of the mixture (the Artoni rheology's granular density, Beverloo's bulk density)",
+        ),
     },
     "time": {
-        "t_end": Param("auto", str, doc="end time (s), or 'auto'"),
+        "t_end": Param(
+            "auto", str, doc='end time, or ``"auto"``: estimated from the kind of scene (see the text of ``[time]``)'
+        ),
         # steps below SHORTEST_STEP (s) are refused: 1/dt would overflow the transient terms' arithmetic
-        "dt": Param(None, float, SHORTEST_STEP, None, unit="s", doc="first/fixed time step"),
+        "dt": Param(
+            None,
+            float,
+            SHORTEST_STEP,
+            None,
+            unit="s",
+            doc="first time step, or the fixed one when ``adaptive = false``; default: ``dt_max``",
+        ),
         "cfl": Param(0.5, float, 0.0, 1e3, open_low=True, doc="target CFL number"),
         "adaptive": Param(True, bool, doc="adapt dt to CFL and sweep count"),
         "max_sweeps": Param(40, int, 1, 1000, doc="sweeps per step before a step fails"),
@@ -110,15 +137,31 @@ SCHEMA: dict[str, dict[str, Param]] = {
             int,
             1,
             1000,
-            doc="sweeps per step above which dt shrinks (default 8; 12 with a limited advection of the fines)",
+            doc="sweeps per step above which dt shrinks (at most half of it: dt grows); default: 8, 12 with a "
+            "limited ``segregation.advection``",
         ),
         "dt_min": Param(1e-9, float, SHORTEST_STEP, None, unit="s", doc="smallest adaptive step"),
-        "dt_max": Param(None, float, SHORTEST_STEP, None, unit="s", doc="largest adaptive step"),
-        "coupling": Param(
-            "monolithic", str, choices=("monolithic", "staged"), doc="sweep all submodels together, or stage by stage"
+        "dt_max": Param(
+            None, float, SHORTEST_STEP, None, unit="s", doc="largest adaptive step; default: ``t_end / output.times``"
         ),
-        "flow_every": Param(1, int, 1, 100000, doc="staged: sweep the flow every this many steps"),
-        "flow_sweeps": Param(None, int, 1, 1000, doc="staged: at most this many sweeps per flow update"),
+        "coupling": Param(
+            "monolithic",
+            str,
+            choices=("monolithic", "staged"),
+            doc="``monolithic``: every sweep visits all submodels; ``staged``: the stages one after the other "
+            "(flow first)",
+        ),
+        "flow_every": Param(
+            1, int, 1, 100000, doc="``staged``: sweep the flow stage every this many steps, frozen in between"
+        ),
+        "flow_sweeps": Param(
+            None,
+            int,
+            1,
+            1000,
+            doc="``staged``: at most this many sweeps per flow update; an unconverged update is accepted and "
+            "continued (default: none, the stage must converge)",
+        ),
         "flow_interval": Param(
             None,
             float,
@@ -126,7 +169,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
             None,
             open_low=True,
             unit="s",
-            doc="staged: sweep the flow once this much simulated time has passed (instead of flow_every)",
+            doc="``staged``, optional: sweep the flow at the first step and then once this much simulated time has "
+            "passed since its last sweep, instead of every ``flow_every`` steps (default: none, by ``flow_every``)",
         ),
     },
     "output": {
@@ -151,10 +195,16 @@ SCHEMA: dict[str, dict[str, Param]] = {
             "auto",
             str,
             choices=_direct_solver_names,
-            doc="direct sparse solver of the flow and of the transport equations' fallback: auto (FIPY_SOLVERS, "
-            "else the fastest installed: pardiso, superlu), pardiso, superlu or petsc",
+            doc="the direct sparse solver of the flow and of the transport equations' fallback: ``auto`` "
+            "(``FIPY_SOLVERS``, else the fastest installed: ``pardiso``, then ``superlu``), oneMKL PARDISO "
+            "(``pypardiso``, x86-64), SciPy's SuperLU (always there), PETSc's LU (``petsc4py``, with MUMPS where "
+            "PETSc has it), or a plugin's backend",
         ),
-        "petsc_options": Param("", str, doc="PETSc options for the petsc solver, e.g. '-mat_mumps_icntl_14 50'"),
+        "petsc_options": Param(
+            "",
+            str,
+            doc='PETSc options for the ``petsc`` backend (``"-name value ..."``), e.g. ``"-mat_mumps_icntl_14 50"``',
+        ),
     },
     # checked before meshing against the estimate of fipyseg.resources.check_resources
     "limits": {
@@ -166,7 +216,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
             None,
             open_low=True,
             unit="GiB",
-            doc="refuse a run expected to need more memory (default: what the machine has available)",
+            doc="refuse a run expected to need more memory; default: what the machine has available when the scene "
+            "is validated (``MemAvailable`` of ``/proc/meminfo``, or a smaller container limit; no memory check where "
+            "neither can be read). Not written to ``scene.toml`` unless given, so a re-run is checked against the "
+            "memory free then.",
         ),
     },
 }

@@ -141,7 +141,14 @@ def discharge_presets() -> dict[str, dict[str, Any]]:
 # -- the discharge run: observers and results ----------------------------------------------
 #: the [discharge] section of a silo discharge scene
 DISCHARGE_SCHEMA: dict[str, Param] = {
-    "samples": Param(18, int, 1, 10000, doc="outlet samples of equal volume (planar runs)"),
+    "samples": Param(
+        18,
+        int,
+        1,
+        10000,
+        doc="number of outlet samples of equal volume (the initial amount over this); used when ``sample_volume`` "
+        "is not given",
+    ),
     "sample_volume": Param(
         None,
         float,
@@ -149,13 +156,30 @@ DISCHARGE_SCHEMA: dict[str, Param] = {
         None,
         open_low=True,
         unit="m^3",
-        doc="volume of one outlet sample (axisymmetric runs, e.g. 55e-6); default: equal samples",
+        doc="volume of one outlet sample, e.g. 55e-6 for the Ketterhagen samples in axisymmetric runs (a planar run "
+        "takes it in m² per metre of depth); default: none, ``samples`` equal samples",
     ),
-    "stop_fraction": Param(0.95, float, 0.0, 1.0, open_low=True, doc="stop once this fraction has left"),
-    "regime_fraction": Param(0.25, float, 0.0, 1.0, open_low=True, doc="fraction at which the regime is measured"),
+    "stop_fraction": Param(
+        0.95, float, 0.0, 1.0, open_low=True, doc="stop once this fraction of the initial solids has left"
+    ),
+    "regime_fraction": Param(
+        0.25,
+        float,
+        0.0,
+        1.0,
+        open_low=True,
+        doc="fraction discharged at which the flow regime, the stagnant share, is measured (``stagnant_fraction_25``)",
+    ),
 }
 #: fractions discharged at which the omega, shear-rate and speed maps are drawn by default
 MAP_FRACTIONS = (0.0, 0.25, 0.5, 0.75)
+#: the meaning of ``discharge.map_fractions`` (a list, checked by :func:`check_map_fractions`, not a Param)
+MAP_FRACTIONS_DOC = (
+    r"fractions discharged at which the maps of :math:`\omega`, :math:`|\dot\gamma|` and the speed are drawn "
+    "(``figures/omega_25.png``, ``shear_rate_12.5.png``, …: the percentage, two digits when whole); the default "
+    "keeps those up to ``stop_fraction``; ``wall_fines_ratio_25`` and ``hopper_wall_fines_ratio_25`` are measured "
+    "at 25 % whichever maps are drawn"
+)
 #: at most this many map fractions (each one is 3 figures and a snapshot in the checkpoints)
 MAX_MAP_FRACTIONS = 20
 #: the snapshot behind ``wall_fines_ratio_25``, taken whatever maps are drawn

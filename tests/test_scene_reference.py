@@ -1,229 +1,142 @@
-"""docs/scene_reference.rst against the code: every documented table lists exactly the keys the code declares.
+"""docs/scene_reference.rst's tables are generated from the declarations, and the page includes every one.
 
-Each ``list-table`` of the page belongs to the section or the registered class
-named by the line that introduces it (``[mixture]``, ``model = "artoni"``,
-``k_law = "linear"``, ...). For each, the keys must be those of the
-declarations (``fipyseg.scene.SCHEMA``, ``DISCHARGE_SCHEMA`` and each class's
-``all_params()``), and every key's type, default and allowed range those of
-its :class:`~fipyseg.core.registry.Param`. The meaning column is prose and is
-not compared; the geometry tables (dataclasses, not Params) are not checked here.
+``python -m fipyseg.scene_reference docs/generated/scene_reference`` (``make
+docs``) writes one ``.inc`` file per table from ``fipyseg.scene.SCHEMA``,
+``fipyseg.silo.DISCHARGE_SCHEMA`` and each registered class's
+``all_params()``; the meaning column is each Param's ``doc``. The committed
+files must be what the generator gives now, and the page must include the
+table of every section and registered class. The geometry tables (dataclasses,
+not Params) are written by hand and not checked here.
 """
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Any
 
 import pytest
 
-from fipyseg.core.registry import Param
+from fipyseg.build import SECTION_ROLES
 from fipyseg.core.submodel import Submodel
 from fipyseg.physics import DiffusionModel, KLaw, PercolationModel
 from fipyseg.scene import SCHEMA
-from fipyseg.silo import DISCHARGE_SCHEMA
+from fipyseg.scene_reference import WORDS, row, table_rst, tables, write_tables
+from fipyseg.silo import DISCHARGE_SCHEMA, MAP_FRACTIONS_DOC
+from fipyseg.solvers import BACKENDS
 
-PAGE = Path(__file__).resolve().parents[1] / "docs" / "scene_reference.rst"
-TYPES = {float: "float", int: "integer", str: "string", bool: "boolean"}
-#: a section heading (the next line underlines it) or a paragraph that introduces a registered class
-SECTION = re.compile(r"^``\[(?P<section>[a-z_.]+)\]``$")
-CLASS = re.compile(r'^``(?P<role>model|percolation|k_law|diffusion) = "(?P<name>\w+)"``')
-#: keys a table documents that are not Params (validated by their own code), per table
-NOT_PARAMS = {"[discharge]": {"map_fractions"}}
-#: the page's type word where a Param's kind alone does not say it
-TYPE_WORDS = {("[time]", "t_end"): "float or string", ("[segregation]", "initial_bands"): "list of floats"}
-#: ... and its allowed values (validated by the scene's own check)
-RANGE_WORDS = {
-    ("[time]", "t_end"): 'a number > 0, or ``"auto"``',
-    ("[segregation]", "initial_bands"): 'at least two values in [0, 1]; required with ``"bands"``',
-}
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+PAGE = DOCS / "scene_reference.rst"
+GENERATED = DOCS / "generated" / "scene_reference"
+INCLUDE = re.compile(r"^\.\. include:: generated/scene_reference/(?P<slug>[\w.-]+)\.inc$", re.MULTILINE)
+REGENERATE = "the declarations changed: run 'python -m fipyseg.scene_reference docs/generated/scene_reference'"
+TABLES = {t.slug: t for t in tables()}
 
 
-def tables() -> list[tuple[str, list[dict[str, str]]]]:
-    """(what introduces it, its rows as dicts of the header's columns) for every list-table of the page."""
-    lines = PAGE.read_text(encoding="utf-8").splitlines()
-    out: list[tuple[str, list[dict[str, str]]]] = []
-    context = ""
-    i = 0
-    while i < len(lines):
-        line = lines[i]
-        heading = i + 1 < len(lines) and re.fullmatch(r"[-~]{3,}", lines[i + 1] or "x")
-        if heading and SECTION.match(line):
-            context = line.strip("`")
-        elif (i == 0 or not lines[i - 1].strip()) and CLASS.match(line):
-            context = CLASS.match(line).group(0).strip("`")
-        if line.startswith(".. list-table::"):
-            rows: list[list[str]] = []
-            i += 1
-            while i < len(lines) and (not lines[i].strip() or lines[i].startswith("   ")):
-                text = lines[i]
-                if text.startswith("   * - "):
-                    rows.append([text[7:].strip()])
-                elif text.startswith("     - "):
-                    rows[-1].append(text[7:].strip())
-                elif text.startswith("       ") and rows:  # a continued cell
-                    rows[-1][-1] += " " + text.strip()
-                i += 1
-            header, body = rows[0], rows[1:]
-            out.append((context, [dict(zip(header, r, strict=True)) for r in body]))
-            continue
-        i += 1
-    return out
+def included() -> list[str]:
+    """The slugs of the tables the page includes, in its order."""
+    return INCLUDE.findall(PAGE.read_text(encoding="utf-8"))
 
 
-def documented_base(cls: type) -> type | None:
-    """The nearest base of ``cls`` whose keys the page documents in a table of their own (inherited, unless changed)."""
-    from fipyseg.physics import Rheology
-
-    for base in cls.__mro__[1:]:
-        if base is Rheology or (isinstance(base, type) and getattr(base, "name", "") and base.name != cls.name):
-            return base
-    return None
+def builtin(cls: type) -> bool:
+    return cls.__module__.split(".")[0] == "fipyseg"
 
 
-def declared(context: str, rows: list[dict[str, str]]) -> dict[str, Param] | None:
-    """The Params the table introduced by ``context`` must list, or None for a table not declared by Params."""
-    from fipyseg.physics import Rheology
-
-    if "key" not in (rows[0] if rows else {}):
-        return None
-    keys = {k for r in rows for k in row_keys(r)}
-    if context.startswith("["):
-        section = context.strip("[]")
-        if section in SCHEMA:
-            return SCHEMA[section]
-        default_model = {"flow": "prescribed_flow", "energy": "granular_energy"}
-        if section == "discharge":
-            return DISCHARGE_SCHEMA
-        if section in default_model:  # the section's table documents its default model
-            return Submodel.lookup(default_model[section]).all_params()
-        if section == "rheology":  # the keys every rheology shares
-            return Rheology.all_params()
-        if section == "segregation" and "model" not in keys:
-            return Submodel.lookup("fines_transport").all_params()
-        return None
-    role, name = re.match(r'(\w+) = "(\w+)"', context).groups()
-    base = {"model": Submodel, "percolation": PercolationModel, "k_law": KLaw, "diffusion": DiffusionModel}[role]
-    cls = base.lookup(name)
-    own = cls.all_params()
-    parent = documented_base(cls) if role == "model" else None
-    if parent is None:
-        return own
-    inherited = parent.all_params()
-    return {k: p for k, p in own.items() if k not in inherited or inherited[k] != p}
+def test_the_committed_tables_are_the_generated_ones():
+    assert sorted(p.stem for p in GENERATED.glob("*.inc")) == sorted(TABLES), REGENERATE
+    for slug, table in TABLES.items():
+        assert (GENERATED / f"{slug}.inc").read_text(encoding="utf-8") == table_rst(table), f"{slug}: {REGENERATE}"
 
 
-def row_keys(row: dict[str, str]) -> list[str]:
-    """The keys of a row: one, or several (``a``, ``b``) that share it."""
-    return re.findall(r"``([^`]+)``", row["key"])
+def test_the_writer_rewrites_only_what_changed_and_removes_stale_tables(tmp_path):
+    assert len(write_tables(tmp_path)) == len(TABLES)
+    assert write_tables(tmp_path) == []
+    (tmp_path / "time.inc").write_text("edited by hand", encoding="utf-8")
+    (tmp_path / "k_law-gone.inc").write_text("a class that was removed", encoding="utf-8")
+    assert sorted(p.name for p in write_tables(tmp_path)) == ["k_law-gone.inc", "time.inc"]
+    assert sorted(p.stem for p in tmp_path.iterdir()) == sorted(TABLES)
+    assert (tmp_path / "time.inc").read_text(encoding="utf-8") == table_rst(TABLES["time"])
 
 
-def written_default(par: Param) -> str | None:
-    """How the page writes ``par``'s default, or None for a derived one (free text)."""
-    value = par.default
-    if value is None:
-        return None
-    if isinstance(value, bool):
-        return "``true``" if value else "``false``"
-    if isinstance(value, str):
-        return f'``"{value}"``'
-    return f"``{value:g}``" if isinstance(value, float) else f"``{value}``"
+def test_the_page_includes_every_table_once_in_the_generators_order():
+    assert included() == list(TABLES)
 
 
-def written_range(par: Param) -> Any:
-    """What the page's allowed column must say for ``par`` (a set of choices, or the interval text)."""
-    if par.allowed() is not None:
-        return set(par.allowed())
-    return par.describe_range()
-
-
-def documented_range(text: str, par: Param) -> Any:
-    if par.allowed() is not None:
-        return set(re.findall(r'``"([^"]*)"``', text))
-    return normal(text.replace("∞", "inf").replace("any string", "a str"))
-
-
-def normal(text: str) -> str:
-    return text.replace(" ", "").lower()
-
-
-def same_default(documented: str, declared_text: str) -> bool:
-    """The page's default equals the declared one, numbers compared as numbers (``60.0`` is ``60``)."""
-    if documented == declared_text:
-        return True
-    first = re.match(r"``[^`]+``", documented)  # a note may follow the value: ``1.0`` (silo scenes: ``0``)
-    documented = first.group(0) if first else documented
-    try:
-        return float(documented.strip("`")) == float(declared_text.strip("`"))
-    except ValueError:
-        return False
-
-
-def _number(text: str) -> bool:
-    try:
-        float(text.strip("`"))
-    except ValueError:
-        return False
-    return True
-
-
-def cell_of(row: dict[str, str], key: str) -> dict[str, str]:
-    """The row as it applies to ``key``: a row of several keys gives each its own default where it lists several."""
-    keys = row_keys(row)
-    defaults = re.findall(r"``[^`]+``", row["default"])
-    if len(keys) > 1 and len(defaults) == len(keys):
-        return {**row, "default": defaults[keys.index(key)]}
-    return row
-
-
-CHECKED = [(c, rows) for c, rows in tables() if declared(c, rows) is not None]
-
-
-def test_the_page_has_the_tables_of_every_section_and_registered_class():
-    contexts = {c for c, _ in CHECKED}
-    for section in (*SCHEMA, "discharge"):
-        assert f"[{section}]" in contexts, section
+def test_the_page_has_the_table_of_every_section_and_registered_class():
+    slugs = set(included())
+    for section in (*SCHEMA, "discharge", "rheology"):
+        assert section in slugs, section
     for role, base in (("percolation", PercolationModel), ("k_law", KLaw), ("diffusion", DiffusionModel)):
         for name, cls in base.registered().items():
-            if cls.all_params():
-                assert f'{role} = "{name}"' in contexts, (role, name)
-    documented_as_default = {
-        "prescribed_flow": "[flow]",
-        "granular_energy": "[energy]",
-        "fines_transport": "[segregation]",
-    }
-    for name in Submodel.registered():
-        if name.startswith("test_"):
-            continue
-        assert f'model = "{name}"' in contexts or documented_as_default.get(name) in contexts, name
+            if builtin(cls) and cls.all_params():
+                assert f"{role}-{name}" in slugs, (role, name)
+    for name, cls in Submodel.registered().items():
+        if builtin(cls):
+            section = next(s for s, role in SECTION_ROLES.items() if issubclass(cls, role))
+            assert f"{section}-{name}" in slugs, (section, name)
 
 
-@pytest.mark.parametrize(("context", "rows"), CHECKED, ids=[c for c, _ in CHECKED])
-def test_a_table_lists_the_declared_keys_with_their_type_default_and_range(context, rows):
-    params = declared(context, rows)
-    documented = [(k, r) for r in rows for k in row_keys(r)]
-    keys = sorted(k for k, _ in documented if k not in NOT_PARAMS.get(context, set()))
-    assert keys == sorted(params), f"{context}: documented {keys}, declared {sorted(params)}"
-    for key, row in documented:
-        if key not in params:
-            continue
-        par = params[key]
-        row = cell_of(row, key)
-        assert row["type"] == TYPE_WORDS.get((context, key), TYPES[par.kind]), f"{context} {key}: type {row['type']!r}"
-        default = written_default(par)
-        if default is not None:
-            assert same_default(row["default"], default), (
-                f"{context} {key}: default {row['default']!r}, declared {default}"
-            )
-        else:  # derived: described, or named after the key it is taken from, never a number
-            assert not same_default(row["default"], "nan") and not _number(row["default"]), (
-                f"{context} {key}: a derived default is not a number"
-            )
-        if (context, key) in RANGE_WORDS:
-            assert row["allowed"] == RANGE_WORDS[context, key]
-            continue
-        want = written_range(par)
-        got = documented_range(row["allowed"], par)
-        assert got == (normal(want) if isinstance(want, str) else want), (
-            f"{context} {key}: allowed {row['allowed']!r}, declared {par.describe_range()!r}"
-        )
+def test_every_documented_key_has_a_meaning_and_a_derived_default_says_what_it_is():
+    for slug, table in TABLES.items():
+        for key, par in table.params.items():
+            assert par.doc.strip() and "\n\n" not in par.doc, (slug, key)
+            if par.default is None and "default" not in WORDS.get(f"{table.field}.{key}", {}):
+                assert "default" in par.doc, f"{slug} {key}: a derived default is described in its meaning"
+
+
+# -- the rendering ------------------------------------------------------------------------
+def test_a_choices_param_lists_its_values():
+    assert row("time", "coupling", SCHEMA["time"]["coupling"])[:5] == (
+        "``coupling``",
+        "string",
+        '``"monolithic"``',
+        "–",
+        '``"monolithic"``, ``"staged"``',
+    )
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "unit", "allowed"),
+    [
+        ("mixture", "omega0", "–", "in (0, 1)"),
+        ("mixture", "rho_bulk", "kg/m³", "in (0, 100000]"),
+        ("output", "checkpoint_seconds", "s", "in [0, ∞)"),
+        ("time", "max_sweeps", "–", "in [1, 1000]"),
+    ],
+)
+def test_an_interval_is_written_as_the_page_writes_it(section, key, unit, allowed):
+    cells = row(section, key, SCHEMA[section][key])
+    assert cells[3:5] == (unit, allowed)
+
+
+def test_defaults_are_written_as_a_scene_file_writes_them():
+    assert row("time", "adaptive", SCHEMA["time"]["adaptive"])[2] == "``true``"
+    assert row("time", "dt_min", SCHEMA["time"]["dt_min"])[2] == "``1e-09``"
+    assert row("scene", "name", SCHEMA["scene"]["name"])[2] == '``"custom"``'
+    assert row("time", "dt", SCHEMA["time"]["dt"])[2] == "derived"
+    navier_stokes = Submodel.lookup("navier_stokes").all_params()
+    assert row("flow", "linear_tolerance", navier_stokes["linear_tolerance"])[2] == "``1e-13``"
+
+
+def test_a_key_that_a_param_alone_does_not_describe_keeps_its_words():
+    cells = row("time", "t_end", SCHEMA["time"]["t_end"])
+    assert cells[1:5] == ("float or string", '``"auto"``', "s", 'a number > 0, or ``"auto"``')
+    discharge = table_rst(TABLES["discharge"])
+    assert "``map_fractions``" in discharge and MAP_FRACTIONS_DOC.split()[0] in discharge
+    assert list(TABLES["discharge"].params) == list(DISCHARGE_SCHEMA)
+
+
+def test_function_valued_choices_are_read_when_the_table_is_written(monkeypatch):
+    direct = SCHEMA["solver"]["direct"]
+    assert callable(direct.choices)
+    names = ", ".join(f'``"{n}"``' for n in ("auto", *BACKENDS))
+    assert row("solver", "direct", direct)[4] == names
+    assert f"     - {names}" in table_rst(TABLES["solver"])
+    monkeypatch.setitem(BACKENDS, "plugin_lu", object)
+    assert row("solver", "direct", direct)[4] == names + ', ``"plugin_lu"``'
+
+
+def test_the_meaning_is_the_params_doc_wrapped_in_its_cell():
+    par = SCHEMA["limits"]["max_memory_gib"]
+    text = table_rst(TABLES["limits"])
+    cell = text.split("   * - ``max_memory_gib``", 1)[1].split("     - ")[5]
+    assert " ".join(cell.split()) == " ".join(par.doc.split())

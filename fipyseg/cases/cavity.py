@@ -36,10 +36,17 @@ class LidDrivenCavity(NavierStokes, name="lid_driven_cavity"):
 
     description = "lid-driven cavity at a given Reynolds number (verification against Ghia et al. 1982)"
     params = {
-        "reynolds": Param(100.0, float, 0.0, 1e4, open_low=True, doc="Re = rho U L / eta"),
-        "lid_velocity": Param(1.0, float, 0.0, None, open_low=True, unit="m/s", doc="lid speed U"),
-        "inertia": Param(True, bool, doc="include rho u.grad u"),
-        "gravity": Param(0.0, float, 0.0, None, unit="m/s^2", doc="|g|"),
+        "reynolds": Param(
+            100.0,
+            float,
+            0.0,
+            1e4,
+            open_low=True,
+            doc=r":math:`Re = \rho U L/\eta`, with the cavity height as :math:`L`; sets :math:`\eta`",
+        ),
+        "lid_velocity": Param(1.0, float, 0.0, None, open_low=True, unit="m/s", doc="lid speed :math:`U`"),
+        "inertia": Param(True, bool, doc=r"include :math:`\rho\,\mathbf u\cdot\nabla\mathbf u`"),
+        "gravity": Param(0.0, float, 0.0, None, unit="m/s^2", doc=r":math:`|\mathbf g|` (0: none)"),
     }
 
     def __init__(self, **params: Any) -> None:

@@ -33,7 +33,9 @@ class Param:
     unit
         Unit, for messages and documentation.
     doc
-        One-line description.
+        The meaning: one paragraph of reStructuredText, the meaning column of
+        the scene reference (``python -m fipyseg.scene_reference`` writes its
+        tables); a derived default (``None``) is described here.
     open_low, open_high
         Exclude the corresponding end of the range.
     choices

@@ -26,7 +26,9 @@ DENSITY_PARAMS: dict[str, Param] = {
         1e5,
         open_low=True,
         unit="kg/m^3",
-        doc="bulk density of the granular phase rho_g (kg/m^3); with air_density: provide 'density'",
+        doc=r":math:`\rho_g`, the bulk density of the granular phase; with ``air_density``, the submodel provides the "
+        r"blended ``density`` :math:`\rho_a + (\rho_g - \rho_a)\phi`; default: none, no ``density`` field (the "
+        "silo discharge scenes set ``mixture.rho_bulk``)",
     ),
     "air_density": Param(
         None,
@@ -35,7 +37,8 @@ DENSITY_PARAMS: dict[str, Param] = {
         1e5,
         open_low=True,
         unit="kg/m^3",
-        doc="density of the air rho_a (kg/m^3, 1.2 for air); with granular_density: provide 'density'",
+        doc=r":math:`\rho_a`, the density of the air (1.2 for air); with ``granular_density``, the submodel provides "
+        "the blended ``density``; default: none, no ``density`` field (the silo discharge scenes set 1.2)",
     ),
 }
 
@@ -143,7 +146,9 @@ class FixedDomain(DomainModel, name="fixed_domain"):
     description = "a fixed fill: phi = 1 below a height, no level-set equation"
     provides = ("phi",)
     params = {
-        "fill_height": Param(None, float, 0.0, None, unit="m", doc="top of the granular region (m)"),
+        "fill_height": Param(
+            None, float, 0.0, None, unit="m", doc="top of the granular region; default: the whole domain"
+        ),
         **DENSITY_PARAMS,
     }
 

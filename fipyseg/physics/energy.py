@@ -147,25 +147,54 @@ class GranularEnergy(EnergyModel, name="granular_energy"):
     provides = ("theta",)
     nonlinear = True
     params = {
-        "kappa0": Param(1.0, float, 0.0, None, unit="-", doc="conduction coefficient kappa0 (to calibrate)"),
-        "zeta0": Param(1.0, float, 0.0, None, open_low=True, unit="-", doc="dissipation coefficient (to calibrate)"),
+        "kappa0": Param(
+            1.0,
+            float,
+            0.0,
+            None,
+            unit="-",
+            doc=r"conduction coefficient :math:`\kappa_0`, to calibrate (silo scenes: 10)",
+        ),
+        "zeta0": Param(
+            1.0,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="-",
+            doc=r"dissipation coefficient :math:`\zeta_0`, to calibrate (silo scenes: 1)",
+        ),
         "theta_air": Param(
-            0.1, float, 0.0, None, open_low=True, unit="m^2/s^2", doc="theta held in air cells (m^2/s^2)"
+            0.1, float, 0.0, None, open_low=True, unit="m^2/s^2", doc=r":math:`\theta` held in air cells"
         ),
         "theta_initial": Param(
-            None, float, 0.0, None, open_low=True, unit="m^2/s^2", doc="initial theta (default theta_air)"
+            None,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="m^2/s^2",
+            doc=r"initial :math:`\theta` in the granular cells; default: ``theta_air``",
         ),
-        "theta_min": Param(1e-6, float, 0.0, None, open_low=True, unit="m^2/s^2", doc="floor of theta (m^2/s^2)"),
+        "theta_min": Param(1e-6, float, 0.0, None, open_low=True, unit="m^2/s^2", doc=r"floor of :math:`\theta`"),
         "theta_top": Param(
-            None, float, 0.0, None, open_low=True, unit="m^2/s^2", doc="Dirichlet theta on 'top' (None: insulated)"
+            None,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="m^2/s^2",
+            doc=r"Dirichlet :math:`\theta` on ``top`` where the top cell is granular; default: none, insulated",
         ),
-        "phi_cut": Param(0.5, float, 0.0, 1.0, open_low=True, doc="cells with phi below this are air"),
+        "phi_cut": Param(0.5, float, 0.0, 1.0, open_low=True, doc=r"cells with :math:`\phi` below this are air"),
         "linearization": Param("newton", str, choices=("newton", "picard"), doc="of production and dissipation"),
         "max_increase": Param(
-            2.0, float, 1.0, None, open_low=True, doc="largest factor by which theta may grow in one sweep"
+            2.0, float, 1.0, None, open_low=True, doc=r"largest factor by which :math:`\theta` may grow in one sweep"
         ),
-        "steady": Param(False, bool, doc="quasi-steady theta: no transient term whatever dt"),
-        "tolerance": Param(1e-8, float, 0.0, 1.0, open_low=True, doc="sweep tolerance on max |dtheta| / theta"),
+        "steady": Param(False, bool, doc=r"quasi-steady :math:`\theta`: no transient term whatever the step"),
+        "tolerance": Param(
+            1e-8, float, 0.0, 1.0, open_low=True, doc=r"sweep tolerance on :math:`\max|\Delta\theta|/\theta`"
+        ),
         "linear_solver": LINEAR_SOLVER_PARAM,
     }
 

@@ -23,8 +23,10 @@ class KLaw(Registered, kind="K law"):
     """Base class: ``K(omega)`` (dimensionless). Subclasses implement :meth:`raw`."""
 
     params = {
-        "omega_min": Param(1e-3, float, 0.0, 0.5, open_low=True, doc="floor of omega in the law"),
-        "clip_positive": Param(True, bool, doc="clip K to <= 0 (no upward percolation)"),
+        "omega_min": Param(
+            1e-3, float, 0.0, 0.5, open_low=True, doc=r"floor :math:`\omega_{\min}` of :math:`\omega` in the law"
+        ),
+        "clip_positive": Param(True, bool, doc=r"clip :math:`K` to :math:`K \le 0` (no upward percolation)"),
     }
 
     def __init__(self, *, omega0: float, **params: Any) -> None:
@@ -45,7 +47,15 @@ class ConstantKLaw(KLaw, name="constant"):
     """K = value; default: the paper's correlation at the scene's omega0."""
 
     description = "constant K (default: the paper's correlation 2.4 - 7.9 (1 - omega0))"
-    params = {"value": Param(None, float, -1e3, 1e3, doc="K (-); default from omega0")}
+    params = {
+        "value": Param(
+            None,
+            float,
+            -1e3,
+            1e3,
+            doc=r":math:`K`; default: the paper's correlation :math:`2.4 - 7.9(1 - \omega_0)` at ``mixture.omega0``",
+        )
+    }
 
     def __init__(self, **kw: Any) -> None:
         super().__init__(**kw)
@@ -61,8 +71,12 @@ class LinearKLaw(KLaw, name="linear"):
 
     description = "Hajra-type linear law K = k_t + k_s (1 - omega)"
     params = {
-        "k_t": Param(2.4, float, -1e3, 1e3, doc="K_T (-)"),
-        "k_s": Param(-7.9, float, -1e3, 1e3, doc="K_S (-)"),
+        "k_t": Param(
+            2.4, float, -1e3, 1e3, doc=r":math:`k_t` of :math:`K = k_t + k_s (1 - \omega)`, the paper's :math:`K_T`"
+        ),
+        "k_s": Param(
+            -7.9, float, -1e3, 1e3, doc=r":math:`k_s` of :math:`K = k_t + k_s (1 - \omega)`, the paper's :math:`K_S`"
+        ),
     }
 
     def raw(self, omega: np.ndarray) -> np.ndarray:
@@ -79,8 +93,8 @@ class InverseKLaw(KLaw, name="inverse"):
 
     description = "K = a + b / omega (floored at omega_min)"
     params = {
-        "a": Param(-1.155, float, -1e3, 1e3, doc="a (-)"),
-        "b": Param(-0.1975, float, -1e3, 1e3, doc="b (-)"),
+        "a": Param(-1.155, float, -1e3, 1e3, doc=r":math:`a` of :math:`K = a + b/\omega`"),
+        "b": Param(-0.1975, float, -1e3, 1e3, doc=r":math:`b` of :math:`K = a + b/\omega`"),
     }
 
     def raw(self, omega: np.ndarray) -> np.ndarray:
@@ -92,8 +106,8 @@ class InverseSquareKLaw(KLaw, name="inverse_square"):
 
     description = "K = a + b / omega^2 (floored at omega_min)"
     params = {
-        "a": Param(-1.5141, float, -1e3, 1e3, doc="a (-)"),
-        "b": Param(-0.0089773, float, -1e3, 1e3, doc="b (-)"),
+        "a": Param(-1.5141, float, -1e3, 1e3, doc=r":math:`a` of :math:`K = a + b/\omega^2`"),
+        "b": Param(-0.0089773, float, -1e3, 1e3, doc=r":math:`b` of :math:`K = a + b/\omega^2`"),
     }
 
     def raw(self, omega: np.ndarray) -> np.ndarray:

@@ -179,16 +179,49 @@ class ConservativeLevelSet(DomainModel, name="conservative_level_set"):
     provides = ("phi", "phase_flux")
     stage = 1
     params = {
-        "fill_height": Param(None, float, unit="m", doc="flat: initial interface height, phi = 1 below (m)"),
-        "initial_shape": Param("flat", str, choices=INITIAL_SHAPES, doc="initial interface"),
-        "shape_center_x": Param(0.5, float, unit="m", doc="disk, slotted_disk: centre x (m)"),
-        "shape_center_y": Param(0.75, float, unit="m", doc="disk, slotted_disk: centre y (m)"),
-        "shape_radius": Param(0.15, float, 0.0, None, open_low=True, unit="m", doc="disk, slotted_disk: radius (m)"),
-        "slot_width": Param(0.05, float, 0.0, None, open_low=True, unit="m", doc="slotted_disk: slot width (m)"),
-        "slot_length": Param(
-            0.25, float, 0.0, None, open_low=True, unit="m", doc="slotted_disk: slot length from the bottom (m)"
+        "fill_height": Param(
+            None,
+            float,
+            unit="m",
+            doc=r"``flat``: the initial interface height, :math:`\phi = 1` below; default: the whole domain",
         ),
-        "epsilon_factor": Param(0.5, float, 0.0, 10.0, open_low=True, doc="eps = factor * local cell size"),
+        "initial_shape": Param(
+            "flat",
+            str,
+            choices=INITIAL_SHAPES,
+            doc="initial interface: flat at ``fill_height``, a disk, Zalesak's slotted disk",
+        ),
+        "shape_center_x": Param(0.5, float, unit="m", doc="``disk``, ``slotted_disk``: centre, :math:`x`"),
+        "shape_center_y": Param(0.75, float, unit="m", doc="``disk``, ``slotted_disk``: centre, :math:`y`"),
+        "shape_radius": Param(
+            0.15, float, 0.0, None, open_low=True, unit="m", doc="``disk``, ``slotted_disk``: radius"
+        ),
+        "slot_width": Param(
+            0.05,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="m",
+            doc="``slotted_disk``: width of the slot, cut from the bottom of the disk",
+        ),
+        "slot_length": Param(
+            0.25,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="m",
+            doc="``slotted_disk``: length of the slot, from the bottom of the disk",
+        ),
+        "epsilon_factor": Param(
+            0.5,
+            float,
+            0.0,
+            10.0,
+            open_low=True,
+            doc=r"interface thickness :math:`\varepsilon` = factor × h, the mean edge length of each cell",
+        ),
         "interface_width": Param(
             None,
             float,
@@ -196,36 +229,64 @@ class ConservativeLevelSet(DomainModel, name="conservative_level_set"):
             None,
             open_low=True,
             unit="m",
-            doc="eps in metres on every cell, the same on every mesh (None: epsilon_factor * local cell size)",
+            doc=r":math:`\varepsilon` in metres on every cell, the same on every mesh (replaces ``epsilon_factor`` × "
+            "h; for mesh studies: :doc:`verification`, *Convergence of whole discharges*); default: none, "
+            "``epsilon_factor`` × h",
         ),
-        "reinit_steps": Param(2, int, 0, 1000, doc="pseudo-time steps per re-initialisation"),
-        "reinit_every": Param(10, int, 1, 100000, doc="re-initialise every this many physical steps"),
+        "reinit_steps": Param(2, int, 0, 1000, doc="pseudo-time steps per re-initialisation (0: none)"),
+        "reinit_every": Param(10, int, 1, 100000, doc="re-initialise every this many time steps"),
         "reinit_min_motion": Param(
             1e-8,
             float,
             0.0,
             1.0,
-            doc="skip a due re-initialisation while the Courant numbers summed since the last stay below this",
+            doc="skip a due re-initialisation while the Courant numbers summed since the last stay below this "
+            "(nothing has moved)",
         ),
         "linear_solver": LINEAR_SOLVER_PARAM,
         "reinit_dtau_factor": Param(
-            0.5, float, 0.0, 100.0, open_low=True, doc="pseudo-time step = factor * smallest cell size (m)"
+            0.5, float, 0.0, 100.0, open_low=True, doc="pseudo-time step = factor × smallest h (m)"
         ),
         "reinit_diffusion": Param(
-            "fitted", str, choices=("fitted", "plain"), doc="fitted: the initial profile is a discrete steady state"
+            "fitted",
+            str,
+            choices=("fitted", "plain"),
+            doc="``fitted``: the diffusion coefficient of each face is fitted so that the initial profile is a "
+            r"discrete steady state (:doc:`verification`); ``plain``: :math:`\varepsilon` on every face",
         ),
-        "reinit_normal": Param("phi", str, choices=("phi", "distance"), doc="normal from grad phi or grad distance"),
+        "reinit_normal": Param(
+            "phi",
+            str,
+            choices=("phi", "distance"),
+            doc=r"normal from :math:`\nabla\phi` or from the mapped distance :math:`\varepsilon\ln(\phi/(1-\phi))`",
+        ),
         "reinit_iterations": Param(
             4, int, 1, 100, doc="Newton iterations of the compressive flux per pseudo-step (1: linearised once)"
         ),
-        "inflow_phi": Param(0.0, float, 0.0, 1.0, doc="phi of what enters through the boundary"),
-        "bounds_tolerance": Param(1e-6, float, 0.0, 1.0, doc="allowed excursion of phi outside [0, 1]"),
-        "high_order": Param(True, bool, doc="FCT correction on (False: plain upwind)"),
+        "inflow_phi": Param(0.0, float, 0.0, 1.0, doc=r":math:`\phi` of what enters through the boundary"),
+        "bounds_tolerance": Param(
+            1e-6,
+            float,
+            0.0,
+            1.0,
+            doc=r"allowed excursion of :math:`\phi` outside [0, 1] (a step beyond it is rejected)",
+        ),
+        "high_order": Param(True, bool, doc="FCT correction on (``false``: plain upwind)"),
         "advection_substeps": Param(
-            1, int, 1, 64, doc="most explicit sub-steps of the advection in one step (1: none; see max_speed_per_size)"
+            1,
+            int,
+            1,
+            64,
+            doc="most explicit sub-steps of the advection in one step; with n > 1 the level set's CFL rate is "
+            "divided by n, and a step is advected in as many sub-steps as keep each at ``substep_courant`` (1: none)",
         ),
         "substep_courant": Param(
-            0.9, float, 0.0, 1.0, open_low=True, doc="Courant number of one advection sub-step (advection_substeps > 1)"
+            0.9,
+            float,
+            0.0,
+            1.0,
+            open_low=True,
+            doc="Courant number of one advection sub-step (``advection_substeps`` > 1)",
         ),
         **DENSITY_PARAMS,
     }

@@ -64,7 +64,9 @@ class FanPercolation(PercolationModel, name="fan"):
     """Fan et al. 2014 / Schlick et al. 2015: ``w_s = C_S d_f ln(d_c/d_f) |gamma_dot| (1 - omega)``."""
 
     description = "Fan et al. 2014: w_s = C_S d_f ln(d_c/d_f) |gamma_dot| (1 - omega)"
-    params = {"c_s": Param(0.26, float, 0.0, 100.0, doc="C_S (-)")}
+    params = {
+        "c_s": Param(0.26, float, 0.0, 100.0, doc=r":math:`C_S` of :math:`q = C_S d_f \ln(d_c/d_f)\,|\dot\gamma|`")
+    }
 
     def rate(self, omega: np.ndarray, shear_rate: np.ndarray) -> np.ndarray:
         m = self.mixture
@@ -76,7 +78,7 @@ class HajraPercolation(PercolationModel, name="hajra"):
 
     description = "Hajra et al. 2012: w_s = K_H (d_c - d_f)(1 - omega), acts without shear"
     needs_shear = False
-    params = {"k_h": Param(5.0, float, 0.0, 1e6, unit="1/s", doc="K_H (1/s)")}
+    params = {"k_h": Param(5.0, float, 0.0, 1e6, unit="1/s", doc=":math:`K_H` of :math:`q = K_H (d_c - d_f)`")}
 
     def rate(self, omega: np.ndarray, shear_rate: np.ndarray) -> np.ndarray:
         m = self.mixture
@@ -94,8 +96,8 @@ class ChristakisPercolation(PercolationModel, name="christakis"):
     description = "Christakis-type void percolation: w_s = C_P sqrt(g d_f)(1 - omega) max(0, 1 - R_c d_f/d_c)"
     needs_shear = False
     params = {
-        "c_p": Param(0.01, float, 0.0, 100.0, doc="C_P (-)"),
-        "r_c": Param(1.0, float, 0.0, 100.0, doc="R_c (-): no percolation for d_f/d_c >= 1/R_c"),
+        "c_p": Param(0.01, float, 0.0, 100.0, doc=":math:`C_P`"),
+        "r_c": Param(1.0, float, 0.0, 100.0, doc=r":math:`R_c`: no percolation for :math:`d_f/d_c \ge 1/R_c`"),
     }
 
     def rate(self, omega: np.ndarray, shear_rate: np.ndarray) -> np.ndarray:
@@ -130,7 +132,7 @@ class ConstantDiffusion(DiffusionModel, name="constant"):
 
     description = "constant D"
 
-    params = {"value": Param(1e-6, float, 0.0, 1.0, open_low=True, unit="m^2/s", doc="D (m^2/s)")}
+    params = {"value": Param(1e-6, float, 0.0, 1.0, open_low=True, unit="m^2/s", doc=":math:`D`")}
 
     def coefficient(self, shear_rate: np.ndarray) -> np.ndarray:
         return np.full_like(np.asarray(shear_rate, dtype=float), self.value)
@@ -140,7 +142,7 @@ class FanDiffusion(DiffusionModel, name="fan"):
     """Fan et al. 2014: ``D = c_d |gamma_dot| d_mean^2`` with c_d = 0.042."""
 
     description = "Fan et al. 2014: D = 0.042 |gamma_dot| d^2 (d the initial mean diameter)"
-    params = {"c_d": Param(0.042, float, 0.0, 10.0, doc="c_d (-)")}
+    params = {"c_d": Param(0.042, float, 0.0, 10.0, doc=r":math:`c_d` of :math:`D = c_d |\dot\gamma| \bar d^2`")}
 
     def coefficient(self, shear_rate: np.ndarray) -> np.ndarray:
         return self.c_d * np.abs(np.asarray(shear_rate, dtype=float)) * self.mixture.mean_diameter() ** 2

@@ -107,18 +107,33 @@ class PrescribedFlow(FlowModel, name="prescribed_flow"):
     provides = ("velocity", "face_velocity", "shear_rate")
     params = {
         "kind": Param(
-            "simple_shear", str, choices=("simple_shear", "radial_hopper", "file", "rotation", "single_vortex", "rest")
+            "simple_shear",
+            str,
+            choices=("simple_shear", "radial_hopper", "file", "rotation", "single_vortex", "rest"),
+            doc="which prescribed flow (the list of ``[flow]`` says what each one is)",
         ),
-        "shear_rate": Param(10.0, float, 0.0, 1e6, unit="1/s", doc="simple shear: |gamma_dot| (1/s)"),
+        "shear_rate": Param(10.0, float, 0.0, 1e6, unit="1/s", doc=r"``simple_shear``: :math:`|\dot\gamma|`"),
         "flow_rate": Param(
-            1e-4, float, 0.0, 10.0, open_low=True, unit="m^2/s or m^3/s", doc="radial_hopper: discharge rate"
+            1e-4,
+            float,
+            0.0,
+            10.0,
+            open_low=True,
+            unit="m^2/s or m^3/s",
+            doc="``radial_hopper``: discharge rate (m²/s per metre of depth if planar, m³/s if axisymmetric)",
         ),
-        "file": Param("", str, doc="file: CSV with x,y,psi[,shear_rate]"),
+        "file": Param("", str, doc="``file``: the CSV file, with the header ``x,y,psi`` and optionally ``shear_rate``"),
         "period": Param(
-            1.0, float, 0.0, 1e6, open_low=True, unit="s", doc="rotation: time of a revolution; single_vortex: period"
+            1.0,
+            float,
+            0.0,
+            1e6,
+            open_low=True,
+            unit="s",
+            doc=r"``rotation``: time of a revolution; ``single_vortex``: the period :math:`T`",
         ),
-        "center_x": Param(0.5, float, unit="m", doc="rotation: centre x (m)"),
-        "center_y": Param(0.5, float, unit="m", doc="rotation: centre y (m)"),
+        "center_x": Param(0.5, float, unit="m", doc=r"``rotation``: centre, :math:`x`"),
+        "center_y": Param(0.5, float, unit="m", doc=r"``rotation``: centre, :math:`y`"),
     }
 
     #: kinds whose velocity changes in time

@@ -68,7 +68,8 @@ class Rheology(Submodel):
             None,
             open_low=True,
             unit="Pa s",
-            doc="eta_air of eq. (3); 1.8e-5 Pa s is air, a larger numerical value may be used for conditioning",
+            doc=r":math:`\eta_a` of eq. (3); 1.8e-5 Pa s is air, a larger value may be used for conditioning (silo "
+            "scenes: 1e-2)",
         ),
         "relaxation": Param(
             1.0,
@@ -76,9 +77,9 @@ class Rheology(Submodel):
             0.0,
             1.0,
             open_low=True,
-            doc="under-relaxation of the update in log(eta) between sweeps (1 = none)",
+            doc=r"under-relaxation of the update in :math:`\ln\eta` between sweeps (1: none)",
         ),
-        "tolerance": Param(1e-6, float, 0.0, 1.0, open_low=True, doc="sweep tolerance on max |change of ln eta|"),
+        "tolerance": Param(1e-6, float, 0.0, 1.0, open_low=True, doc=r"sweep tolerance on :math:`\max|\Delta\ln\eta|`"),
     }
 
     def __init__(self, **params: Any) -> None:
@@ -181,7 +182,7 @@ class ConstantViscosity(Rheology, name="constant_viscosity"):
 
     description = "constant granular viscosity, blended with air by phi (eq. 3)"
     params = {
-        "eta_g": Param(1.0, float, 0.0, None, open_low=True, unit="Pa s", doc="the granular viscosity (Pa s)"),
+        "eta_g": Param(1.0, float, 0.0, None, open_low=True, unit="Pa s", doc=r"the granular viscosity :math:`\eta_g`"),
     }
 
     def granular_viscosity(self, theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -227,23 +228,58 @@ class ArtoniRheology(Rheology, name="artoni"):
 
     description = "Artoni et al. (2009) viscosity exp(k_theta g d / theta), capped (eq. 5)"
     params = {
-        "eta0": Param(0.2, float, 0.0, None, open_low=True, unit="1/s", doc="eta0 of eq. (5) (1/s)"),
-        "k_theta": Param(100.0, float, 0.0, None, unit="-", doc="theta* = k_theta g dbar (-)"),
-        "gravity": Param(None, float, 0.0, None, unit="m/s^2", doc="|g| in theta* (default: the scene's)"),
-        "eta_max": Param(1e5, float, 0.0, None, open_low=True, unit="Pa s", doc="cap of eta_g (Pa s)"),
-        "theta_min": Param(1e-6, float, 0.0, None, open_low=True, unit="m^2/s^2", doc="floor of theta (m^2/s^2)"),
-        "cap": Param("smooth", str, choices=("smooth", "hard"), doc="harmonic blend with eta_max, or a clip"),
+        "eta0": Param(0.2, float, 0.0, None, open_low=True, unit="1/s", doc=r":math:`\eta_0` of eq. (5)"),
+        "k_theta": Param(100.0, float, 0.0, None, unit="-", doc=r":math:`\theta^* = k_\theta g\bar d`"),
+        "gravity": Param(
+            None,
+            float,
+            0.0,
+            None,
+            unit="m/s^2",
+            doc=r":math:`g` in :math:`\theta^*`; default: the scene's, ``scene.gravity``",
+        ),
+        "eta_max": Param(
+            1e5, float, 0.0, None, open_low=True, unit="Pa s", doc=r"cap :math:`\eta_{\max}` of :math:`\eta_g`"
+        ),
+        "theta_min": Param(1e-6, float, 0.0, None, open_low=True, unit="m^2/s^2", doc=r"floor of :math:`\theta`"),
+        "cap": Param(
+            "smooth",
+            str,
+            choices=("smooth", "hard"),
+            doc=r"``smooth``: the harmonic blend :math:`\eta_g = 1/(1/\eta_A + 1/\eta_{\max})`; ``hard``: clip at "
+            r":math:`\eta_{\max}`",
+        ),
         "coupling": Param(
-            "one_way", str, choices=("one_way", "two_way"), doc="dbar of the initial mixture, or from local omega"
+            "one_way",
+            str,
+            choices=("one_way", "two_way"),
+            doc=r":math:`\bar d` of the initial mixture, or :math:`\omega d_f + (1-\omega) d_c` from the local "
+            "``omega`` (then also provides ``mean_diameter``)",
         ),
         "friction_limit": Param(
-            0.0, float, 0.0, None, doc="mu_c of the Coulomb bound eta_g <= mu_c p / |gamma_dot| (0 = no bound, -)"
+            0.0,
+            float,
+            0.0,
+            None,
+            doc=r":math:`\mu_c` of the Mohr–Coulomb bound :math:`|\tau| \le c + \mu_c p`, blended as "
+            r":math:`1/\eta_g = 1/\eta + 1/\eta_c` (0: no bound; above 0 the submodel requires ``shear_rate`` and "
+            "``pressure``)",
         ),
         "shear_rate_min": Param(
-            1e-3, float, 0.0, None, open_low=True, unit="1/s", doc="regularisation of |gamma_dot| in the bound (1/s)"
+            1e-3,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="1/s",
+            doc=r"regularisation of :math:`|\dot\gamma|` in the bound",
         ),
-        "cohesion": Param(0.0, float, 0.0, None, unit="Pa", doc="yield stress c of the bound at p = 0 (Pa)"),
-        "eta_min": Param(1e-3, float, 0.0, None, open_low=True, unit="Pa s", doc="floor of the bound (Pa s)"),
+        "cohesion": Param(
+            0.0, float, 0.0, None, unit="Pa", doc=r":math:`c` of the bound (its yield stress at :math:`p = 0`)"
+        ),
+        "eta_min": Param(
+            1e-3, float, 0.0, None, open_low=True, unit="Pa s", doc=r"floor of the bound's viscosity :math:`\eta_c`"
+        ),
     }
 
     def __init__(self, **params: Any) -> None:
@@ -379,18 +415,46 @@ class MuIRheology(Rheology, name="mu_i"):
     requires = ("shear_rate", "pressure")
     lagged = ("shear_rate", "pressure")
     params = {
-        "mu_s": Param(math.tan(math.radians(20.9)), float, 0.0, None, doc="static friction coefficient (-)"),
-        "mu_2": Param(math.tan(math.radians(32.76)), float, 0.0, None, doc="limiting friction coefficient (-)"),
-        "i0": Param(0.279, float, 0.0, None, open_low=True, doc="I0 (-)"),
-        "particle_density": Param(2500.0, float, 0.0, None, open_low=True, unit="kg/m^3", doc="rho_s (kg/m^3)"),
+        "mu_s": Param(
+            math.tan(math.radians(20.9)),
+            float,
+            0.0,
+            None,
+            doc=r"static friction coefficient :math:`\mu_s` (default :math:`\tan 20.9°`)",
+        ),
+        "mu_2": Param(
+            math.tan(math.radians(32.76)),
+            float,
+            0.0,
+            None,
+            doc=r"limiting friction coefficient :math:`\mu_2` (default :math:`\tan 32.76°`)",
+        ),
+        "i0": Param(0.279, float, 0.0, None, open_low=True, doc=":math:`I_0`"),
+        "particle_density": Param(
+            2500.0, float, 0.0, None, open_low=True, unit="kg/m^3", doc=r"particle density :math:`\rho_s` in :math:`I`"
+        ),
         "particle_diameter": Param(
-            None, float, 0.0, None, open_low=True, unit="m", doc="d (default: the mixture's initial mean, m)"
+            None,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="m",
+            doc=":math:`d` in :math:`I`; default: the mean diameter of the initial mixture",
         ),
         "shear_rate_min": Param(
-            1e-3, float, 0.0, None, open_low=True, unit="1/s", doc="regularisation gamma_min (1/s)"
+            1e-3, float, 0.0, None, open_low=True, unit="1/s", doc=r"regularisation :math:`\dot\gamma_{\min}`"
         ),
-        "eta_max": Param(1e5, float, 0.0, None, open_low=True, unit="Pa s", doc="cap of eta_g (Pa s)"),
-        "eta_min": Param(1e-3, float, 0.0, None, open_low=True, unit="Pa s", doc="floor of eta_g (Pa s)"),
+        "eta_max": Param(1e5, float, 0.0, None, open_low=True, unit="Pa s", doc=r"upper bound of :math:`\eta_g`"),
+        "eta_min": Param(
+            1e-3,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="Pa s",
+            doc=r"lower bound of :math:`\eta_g` (where :math:`p \le 0`: the free surface)",
+        ),
     }
 
     def setup(self, mesh: Any, fields: FieldRegistry, context: dict[str, Any]) -> None:

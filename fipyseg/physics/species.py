@@ -158,18 +158,31 @@ class FinesTransport(TransportModel, name="fines_transport"):
     nonlinear = True
     stage = 1
     params = {
-        "tolerance": Param(1e-10, float, 0.0, 1.0, open_low=True, doc="sweep tolerance on max |change of omega|"),
-        "bounds_tolerance": Param(1e-9, float, 0.0, 1.0, doc="allowed excursion of omega outside [0, 1]"),
+        "tolerance": Param(1e-10, float, 0.0, 1.0, open_low=True, doc=r"sweep tolerance on :math:`\max|\Delta\omega|`"),
+        "bounds_tolerance": Param(1e-9, float, 0.0, 1.0, doc=r"allowed excursion of :math:`\omega` outside [0, 1]"),
         "phi_floor": Param(
-            1e-12, float, 0.0, 1.0, open_low=True, doc="floor of phi in the transient term (empty air cells)"
+            1e-12,
+            float,
+            0.0,
+            1.0,
+            open_low=True,
+            doc=r"floor of :math:`\phi` in the transient term (empty air cells)",
         ),
-        "feed_omega": Param(None, float, 0.0, 1.0, doc="omega of material entering the domain (default omega0)"),
+        "feed_omega": Param(
+            None,
+            float,
+            0.0,
+            1.0,
+            doc=r":math:`\omega` of material entering the domain; default: ``mixture.omega0``",
+        ),
         "linearization": Param("newton", str, choices=("newton", "picard"), doc="sweep linearisation of the flux"),
         "advection": Param(
             "upwind",
             str,
             choices=ADVECTION_SCHEMES,
-            doc="face values of omega in the fluxes: upwind (first order) or a TVD limiter (second order in space)",
+            doc=r"face values of :math:`\omega` in the bulk and percolation fluxes: first-order upwind, or a TVD "
+            "limiter, second order in space (a deferred correction; the sweeps converge linearly; faces of cells "
+            "that converge outside [0, 1] fall back to upwind for the step); :ref:`theory-limited`",
         ),
         "linear_solver": LINEAR_SOLVER_PARAM,
         "percolation_cfl_weight": Param(
@@ -177,16 +190,29 @@ class FinesTransport(TransportModel, name="fines_transport"):
             float,
             0.0,
             1.0,
-            doc="weight of the percolation speed in the CFL rate (1: full; the scheme is bounded at any step)",
+            doc="weight of the percolation speed in the CFL rate (1: full; the scheme is bounded at any step; "
+            "silo scenes: 0)",
         ),
         "initial_profile": Param(
-            "uniform", str, choices=INITIAL_PROFILES, doc="initial omega: uniform omega0, or 'bands'"
+            "uniform",
+            str,
+            choices=INITIAL_PROFILES,
+            doc=r"initial :math:`\omega`: uniform ``mixture.omega0``, or equal-height ``bands`` scaled by one factor "
+            "to the granular mean ``omega0`` (``dem-slab-funnel``: the DEM's settled bands)",
         ),
         "initial_bands": Param(
-            None, float, doc="bands: list of omega in equal-height bands from the outlet up, bottom first"
+            None,
+            float,
+            doc=r"``bands``: :math:`\omega` of each band of equal height, the bottom (outlet) band first",
         ),
         "initial_height": Param(
-            None, float, 0.0, None, open_low=True, unit="m", doc="bands: top of the banded bed (default: fill_height)"
+            None,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="m",
+            doc="``bands``: top of the banded bed above the outlet; default: ``domain.fill_height``",
         ),
     }
 

@@ -43,7 +43,9 @@ LINEAR_SOLVER_PARAM = Param(
     "bicgstab",
     str,
     choices=("bicgstab", "lu"),
-    doc="linear solver: Jacobi-preconditioned BiCGSTAB (the run's direct solver if it fails) or the direct solver",
+    doc="linear solver of the submodel's equation (the fines transport, the level set's re-initialisation, the "
+    "energy balance): Jacobi-preconditioned BiCGSTAB iterated to round-off, the run's direct solver "
+    "(``solver.direct``) when it fails (``fipyseg.solvers.krylov``), or the direct solver",
 )
 
 

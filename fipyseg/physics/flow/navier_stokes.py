@@ -66,96 +66,180 @@ class NavierStokes(FlowModel, name="navier_stokes"):
     provides = ("velocity", "face_velocity", "pressure", "shear_rate")
     nonlinear = True
     params = {
-        "inertia": Param(False, bool, doc="include rho u.grad u (False: Stokes flow)"),
-        "density": Param(1.0, float, 0.0, None, open_low=True, unit="kg/m^3", doc="rho without a density field"),
-        "viscosity": Param(1.0, float, 0.0, None, open_low=True, unit="Pa s", doc="eta without a viscosity field"),
-        "gravity": Param(
-            None, float, 0.0, None, unit="m/s^2", doc="|g|, g along -y (default: the scene's, scene.gravity)"
+        "inertia": Param(
+            False, bool, doc=r"include :math:`\rho\,\mathbf u\cdot\nabla\mathbf u` (``false``: Stokes flow)"
         ),
-        "slip_length": Param(0.0, float, 0.0, None, unit="m", doc="Navier slip length of the 'wall' boundary"),
+        "density": Param(
+            1.0,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="kg/m^3",
+            doc=r":math:`\rho` where no submodel provides ``density``",
+        ),
+        "viscosity": Param(
+            1.0,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="Pa s",
+            doc=r":math:`\eta` where no submodel provides ``viscosity``",
+        ),
+        "gravity": Param(
+            None,
+            float,
+            0.0,
+            None,
+            unit="m/s^2",
+            doc=r":math:`|\mathbf g|`, along :math:`-y`; default: the scene's, ``scene.gravity``",
+        ),
+        "slip_length": Param(
+            0.0,
+            float,
+            0.0,
+            None,
+            unit="m",
+            doc=r"Navier slip length :math:`\lambda` of the ``wall`` boundary (0: no slip)",
+        ),
         "air_wall": Param(
             "free_slip",
             str,
             choices=("free_slip", "same"),
-            doc="'wall' where phi = 0: free slip (friction scaled by phi), or the same slip length",
+            doc=r"``wall`` in air: free slip (the wall friction scaled by :math:`\phi` of the wall cell), or the same "
+            "slip length everywhere",
         ),
         "outlet_mode": Param(
             "velocity",
             str,
             choices=lambda: tuple(OutletLaw.registered()),
-            doc="what sets the plug outflow at the 'outlet': an outlet law (velocity, flow_rate, beverloo, closed)",
+            doc="the outlet law (``fipyseg.physics.flow.OutletLaw``, a registry a plugin extends) that sets the plug "
+            "outflow at the ``outlet``: ``outlet_velocity``, ``outlet_flow_rate``, Beverloo's rate, or a no-slip "
+            'wall; ``time.t_end = "auto"`` takes the discharge time from the same law',
         ),
-        "outlet_velocity": Param(0.0, float, 0.0, None, unit="m/s", doc="plug outflow speed (outlet_mode velocity)"),
+        "outlet_velocity": Param(0.0, float, 0.0, None, unit="m/s", doc="``velocity``: plug outflow speed"),
         "outlet_flow_rate": Param(
-            0.0, float, 0.0, None, unit="m^3/s", doc="volumetric rate of the real outlet (outlet_mode flow_rate)"
+            0.0,
+            float,
+            0.0,
+            None,
+            unit="m^3/s",
+            doc="``flow_rate``: volumetric rate of the real outlet (planar meshes: its plug speed over the planar "
+            "width)",
         ),
-        "beverloo_c": Param(BEVERLOO_C, float, 0.0, None, open_low=True, doc="Beverloo's discharge coefficient C"),
-        "beverloo_k": Param(BEVERLOO_K, float, 0.0, None, doc="Beverloo's empty-annulus factor k"),
+        "beverloo_c": Param(
+            BEVERLOO_C, float, 0.0, None, open_low=True, doc="``beverloo``: Beverloo's discharge coefficient :math:`C`"
+        ),
+        "beverloo_k": Param(
+            BEVERLOO_K, float, 0.0, None, doc="``beverloo``: Beverloo's empty-annulus factor :math:`k`"
+        ),
         "particle_diameter": Param(
-            None, float, 0.0, None, open_low=True, unit="m", doc="mean d for Beverloo (default: the mixture's)"
+            None,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="m",
+            doc="``beverloo``: the mean particle diameter :math:`d`; default: the mixture's mean diameter",
         ),
         "bulk_density": Param(
-            None, float, 0.0, None, open_low=True, unit="kg/m^3", doc="rho_b for Beverloo (default: the mixture's)"
+            None,
+            float,
+            0.0,
+            None,
+            open_low=True,
+            unit="kg/m^3",
+            doc=r"``beverloo``: the bulk density :math:`\rho_b`; default: the mixture's ``rho_bulk``",
         ),
-        "convection": Param("central", str, choices=("central", "upwind"), doc="face value in u.grad u"),
-        "linearization": Param("newton", str, choices=("newton", "picard"), doc="of u.grad u about the last sweep"),
-        "face_viscosity": Param("harmonic", str, choices=("harmonic", "arithmetic"), doc="eta at faces"),
+        "convection": Param(
+            "central", str, choices=("central", "upwind"), doc=r"face value in :math:`\mathbf u\cdot\nabla\mathbf u`"
+        ),
+        "linearization": Param(
+            "newton",
+            str,
+            choices=("newton", "picard"),
+            doc=r"of :math:`\mathbf u\cdot\nabla\mathbf u` about the last sweep",
+        ),
+        "face_viscosity": Param("harmonic", str, choices=("harmonic", "arithmetic"), doc=r":math:`\eta` at faces"),
         "face_density": Param(
             "profile",
             str,
             choices=("profile", "crossing"),
-            doc="rho at faces in the gravity force: mean along the centre line of the level set's profile "
-            "(a density blended from phi), or weighted by where the centre line crosses the face",
+            doc=r":math:`\rho` at faces in the gravity force: the mean of the level set's profile along the centre "
+            r"line (a density blended from :math:`\phi`), or weighted by where the centre line crosses the face",
         ),
         "transpose_form": Param(
             "auto",
             str,
             choices=("auto", "tangential", "gradient"),
-            doc="div(eta grad u^T): vertex tangential derivatives, cell gradients, or by mesh orthogonality",
+            doc=r":math:`\nabla\cdot(\eta\nabla\mathbf u^{\mathsf T})`: vertex tangential derivatives, cell "
+            "gradients, or by mesh orthogonality (``auto``)",
         ),
         "force_reconstruction": Param(
             "auto",
             str,
             choices=("auto", "gauss_green", "least_squares"),
-            doc="cell force from the face forces: balanced Gauss-Green, least squares, or by mesh orthogonality",
+            doc="cell force from the face forces: balanced Gauss–Green, least squares, or by mesh orthogonality "
+            "(``auto``)",
         ),
-        "stabilisation": Param(1.0, float, 0.0, None, open_low=True, doc="factor on the stabilisation time scale tau"),
+        "stabilisation": Param(
+            1.0, float, 0.0, None, open_low=True, doc=r"factor on the stabilisation time scale :math:`\tau`"
+        ),
         "pressure_stabilisation": Param(
             "rhie_chow",
             str,
             choices=("rhie_chow", "brezzi_pitkaranta"),
-            doc="face flux correction tau (R_f - f_f.d) or tau R_f",
+            doc=r"the face fluxes' correction: Rhie–Chow, :math:`\tau\,(R_f - f_f\cdot d)`, or Brezzi–Pitkäranta, "
+            r":math:`\tau R_f` (:doc:`theory`)",
         ),
         "linear_solver": Param(
             "auto",
             str,
             choices=("auto", "pardiso", "superlu", "petsc", "mumps"),
-            doc="sparse LU of the coupled system: the run's direct solver (auto, solver.direct), or a backend of "
-            "fipyseg.solvers for the flow alone (mumps: PETSc's MUMPS)",
+            doc='sparse LU of the coupled system: the run\'s direct solver (``"auto"``, ``solver.direct``), or a '
+            'backend of :mod:`fipyseg.solvers` for the flow alone; ``"mumps"`` is PETSc\'s MUMPS. A backend that is '
+            "not installed is refused (:doc:`howto`, *Linear solvers*)",
         ),
         "lu_ordering": Param(
             "nested_dissection",
             str,
             choices=("nested_dissection", "MMD_AT_PLUS_A", "COLAMD", "MMD_ATA", "NATURAL"),
-            doc="fill-reducing ordering: geometric nested dissection, or SuperLU's (PARDISO and PETSc then "
-            "choose their own)",
+            doc="fill-reducing ordering of the sparse LU: geometric nested dissection, or one of SuperLU's (with "
+            "PARDISO and PETSc, the SuperLU orderings let them choose their own)",
         ),
         "lu_reuse": Param(
-            True, bool, doc="precondition GMRES with the last LU factors, refactorise when it does not converge"
+            True,
+            bool,
+            doc="precondition GMRES with the last LU factors; factorise afresh when it needs more than 8 iterations "
+            "(PARDISO, PETSc: 4; at most 30 iterations, PARDISO, PETSc: 12)",
         ),
         "linear_tolerance": Param(
-            1e-13, float, 0.0, 1e-6, open_low=True, doc="max-norm residual of a reused-LU solve, relative to the rhs"
+            1e-13,
+            float,
+            0.0,
+            1e-6,
+            open_low=True,
+            doc="max-norm residual of a reused-LU solve, relative to the right-hand side",
         ),
         "velocity_scale": Param(
-            1e-6, float, 0.0, None, open_low=True, unit="m/s", doc="floor of the velocity scale of the residual"
+            1e-6, float, 0.0, None, open_low=True, unit="m/s", doc="floor of the velocity scale of the sweep residual"
         ),
-        "tolerance": Param(1e-8, float, 0.0, 1.0, open_low=True, doc="sweep tolerance on max|du| / max|u|"),
+        "tolerance": Param(
+            1e-8,
+            float,
+            0.0,
+            1.0,
+            open_low=True,
+            doc=r"sweep tolerance on :math:`\max|\Delta\mathbf u|/\max|\mathbf u|`",
+        ),
         "cfl_weight": Param(
             1.0,
             float,
             0.0,
             1.0,
-            doc="weight of the flow's speed / size in the step's CFL rate (0: the implicit flow does not limit it)",
+            doc="weight of the flow's :math:`|u_n|`/(centre distance) in the step's CFL rate (0: the implicit flow "
+            "does not limit the step)",
         ),
     }
 
