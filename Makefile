@@ -66,8 +66,9 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q --durations=25 $(PYTEST_ARGS)
 
+# on every core (pytest-xdist): each worker is a process of its own
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=25 -m "not slow" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q --durations=25 -m "not slow" -n auto $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check $(LINT_PATHS)
@@ -86,6 +87,7 @@ $(DOCS_STAMP): $(STAMP)
 
 docs: $(DOCS_STAMP)
 	$(BIN)/python -m fipyseg.cli_reference docs/generated/cli_reference.inc
+	$(BIN)/python -m fipyseg.scene_reference docs/generated/scene_reference
 	$(BIN)/sphinx-build -q -b html docs docs/_build/html
 	@echo "Documentation is in docs/_build/html/index.html"
 

@@ -36,6 +36,7 @@ from .errors import SceneError
 from .outdir import write_text_atomic
 from .plugins import add_option as add_plugin_option
 from .plugins import command_line_assignments
+from .study import add_scheduler_option
 
 if TYPE_CHECKING:
     from .scene import Scene
@@ -149,6 +150,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="override a scene value in every run, e.g. discharge.stop_fraction=0.5",
     )
     p.add_argument("--jobs", type=int, metavar="N", help="runs at once (default: min(runs, CPU count))")
+    add_scheduler_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier comparison of other settings in DIR")
     add_plugin_option(p)
@@ -157,7 +159,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def main(args: argparse.Namespace) -> int:
     """Run ``fipyseg compare`` (parsed ``args``); the exit code (0, or 1 if a run failed)."""
-    from .study import progress_mode
+    from .study import progress_mode, scheduler_executor
 
     settings = settings_from(args)
     combos, scenes = combinations(settings)
@@ -166,14 +168,17 @@ def main(args: argparse.Namespace) -> int:
     if jobs < 1:
         raise SceneError("--jobs", f"must be at least 1, got {jobs}")
     try:
-        result = compare_study(
-            settings,
-            args.out,
-            jobs=jobs,
-            overwrite=args.overwrite,
-            progress=progress_mode(not args.no_progress),
-            prepared=(combos, scenes),
-        )
+        with scheduler_executor(args.scheduler) as (executor, events):
+            result = compare_study(
+                settings,
+                args.out,
+                jobs=jobs,
+                overwrite=args.overwrite,
+                progress=progress_mode(not args.no_progress),
+                executor=executor,
+                events=events,
+                prepared=(combos, scenes),
+            )
     except KeyboardInterrupt:
         runs_dir = Path(args.out) / RUNS_GROUP
         if not runs_dir.is_dir():
@@ -320,12 +325,13 @@ def compare_study(
     overwrite: bool = False,
     progress: str = "none",
     executor: Any = None,
+    events: Any = None,
     prepared: tuple[list[Combination], dict[RunSpec, Scene]] | None = None,
 ) -> dict[str, Any]:
     """Run (or continue) the comparison of ``settings`` in ``out`` and write its files; what it found.
 
     Every input is checked before anything is written (:class:`SceneError`).
-    ``jobs``, ``progress`` and ``executor`` as for :func:`fipyseg.study.run_study`.
+    ``jobs``, ``progress``, ``executor`` and ``events`` as for :func:`fipyseg.study.run_study`.
     """
     from . import study
 
@@ -334,7 +340,13 @@ def compare_study(
     study.start_study_folder(target, "compare", settings.as_dict(), continuing, [RUNS_GROUP])
     to_run = [c.spec for c in combos if not c.skipped]
     outcomes = study.run_study(
-        to_run, target, jobs=jobs, progress=progress, executor=executor, scenes=[scenes[s] for s in to_run]
+        to_run,
+        target,
+        jobs=jobs,
+        progress=progress,
+        executor=executor,
+        events=events,
+        scenes=[scenes[s] for s in to_run],
     )
     return write_results(target, settings, combos, {o.spec: o for o in outcomes})
 

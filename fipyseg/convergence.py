@@ -49,6 +49,7 @@ from .errors import SceneError
 from .outdir import write_text_atomic
 from .plugins import add_option as add_plugin_option
 from .plugins import command_line_assignments
+from .study import add_scheduler_option
 
 if TYPE_CHECKING:
     from .scene import Scene
@@ -150,6 +151,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="override a scene value at every level, e.g. discharge.stop_fraction=0.5",
     )
     p.add_argument("--jobs", type=int, metavar="N", help="levels run at once (default: min(levels, CPU count))")
+    add_scheduler_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier study of other settings in DIR")
     add_plugin_option(p)
@@ -158,7 +160,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def main(args: argparse.Namespace) -> int:
     """Run ``fipyseg convergence`` (parsed ``args``); return the exit code (0, or 1 if a level failed)."""
-    from .study import progress_mode
+    from .study import progress_mode, scheduler_executor
 
     settings = settings_from(args)
     jobs = args.jobs if args.jobs is not None else min(settings.levels, os.cpu_count() or 1)
@@ -166,7 +168,10 @@ def main(args: argparse.Namespace) -> int:
         raise SceneError("--jobs", f"must be at least 1, got {jobs}")
     mode = progress_mode(not args.no_progress)
     try:
-        result = convergence_study(settings, args.out, jobs=jobs, overwrite=args.overwrite, progress=mode)
+        with scheduler_executor(args.scheduler) as (executor, events):
+            result = convergence_study(
+                settings, args.out, jobs=jobs, overwrite=args.overwrite, progress=mode, executor=executor, events=events
+            )
     except KeyboardInterrupt:
         levels = Path(args.out) / LEVELS_GROUP
         if not levels.is_dir():
@@ -390,11 +395,12 @@ def convergence_study(
     overwrite: bool = False,
     progress: str = "none",
     executor: Any = None,
+    events: Any = None,
 ) -> dict[str, Any]:
     """Run (or continue) the study of ``settings`` in ``out``, write its files; return what ``convergence.json`` holds.
 
     Every input is checked before anything is written (:class:`SceneError`).
-    ``jobs``, ``progress`` and ``executor`` as for :func:`fipyseg.study.run_study`.
+    ``jobs``, ``progress``, ``executor`` and ``events`` as for :func:`fipyseg.study.run_study`.
     """
     from .study import run_study
 
@@ -403,7 +409,9 @@ def convergence_study(
 
     target, continuing = check_study_folder(out, settings, overwrite)
     study.start_study_folder(target, "convergence", settings.as_dict(), continuing, [LEVELS_GROUP])
-    outcomes = run_study(specs, target, jobs=jobs, progress=progress, executor=executor, scenes=scenes)
+    outcomes = run_study(
+        specs, target, jobs=jobs, progress=progress, executor=executor, events=events, scenes=scenes
+    )
     return write_results(target, settings, outcomes)
 
 

@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING, Any
 
 from .errors import SceneError
 from .plugins import add_option as add_plugin_option
+from .study import add_scheduler_option
 
 if TYPE_CHECKING:
     from .study import RunOutcome
@@ -674,6 +675,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--resolution", default="coarse", choices=RESOLUTIONS, help="mesh of every case (default coarse)")
     p.add_argument("--only", metavar="NAME,...", help="run only these cases (comma-separated; see stress.md)")
     p.add_argument("--jobs", type=int, metavar="N", help="cases run at once (default: the CPU count)")
+    add_scheduler_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier result of other settings in DIR")
     add_plugin_option(p)
@@ -682,7 +684,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def main(args: argparse.Namespace) -> int:
     """Run ``fipyseg stress`` (parsed ``args``); return the exit code (0: every case met its expectation, else 1)."""
-    from .study import progress_mode
+    from .study import progress_mode, scheduler_executor
 
     only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
     if args.only is not None and not only:
@@ -691,15 +693,18 @@ def main(args: argparse.Namespace) -> int:
     if jobs < 1:
         raise SceneError("--jobs", f"must be at least 1, got {jobs}")
     try:
-        results = run_stress(
-            args.out,
-            resolution=args.resolution,
-            only=only,
-            jobs=jobs,
-            overwrite=args.overwrite,
-            progress=progress_mode(not args.no_progress),
-            plugins=args.plugins,
-        )
+        with scheduler_executor(args.scheduler) as (executor, events):
+            results = run_stress(
+                args.out,
+                resolution=args.resolution,
+                only=only,
+                jobs=jobs,
+                overwrite=args.overwrite,
+                progress=progress_mode(not args.no_progress),
+                plugins=args.plugins,
+                executor=executor,
+                events=events,
+            )
     except KeyboardInterrupt:
         if not (Path(args.out) / CASES_GROUP).is_dir():
             raise
@@ -733,8 +738,12 @@ def run_stress(
     overwrite: bool = False,
     progress: str = "none",
     plugins: Sequence[str] = (),
+    executor: Any = None,
+    events: Any = None,
 ) -> list[CaseResult]:
     """Run the (selected) cases into ``out``, write the tables; return one result per case, in the suite's order.
+
+    ``executor`` and ``events`` as for :func:`fipyseg.study.run_study` (a Dask client's executor).
 
     ``plugins`` (files or modules, :mod:`fipyseg.plugins`) are loaded first:
     their percolation models and K laws join the suite's model x law cases.
@@ -757,7 +766,11 @@ def run_stress(
     if loaded:
         settings["plugins"] = loaded
     target = _start_folder(out, settings, overwrite)
-    outcomes: list[RunOutcome] = run_study(specs, target, jobs=jobs, progress=progress, scenes=scenes) if specs else []
+    outcomes: list[RunOutcome] = (
+        run_study(specs, target, jobs=jobs, progress=progress, executor=executor, events=events, scenes=scenes)
+        if specs
+        else []
+    )
     by_name = {
         o.spec.name: evaluate(c, o.status, o.message, o.summary, resolved_scene(s), o.folder)
         for c, o, s in zip(runs, outcomes, scenes, strict=True)

@@ -20,8 +20,9 @@ one :class:`RunOutcome` per run; what is done with the result folders
   of worker processes (``spawn``), each single-threaded (``OMP_NUM_THREADS=1``
   and its BLAS cousins), the longest runs (most cells) first. Any
   :class:`concurrent.futures.Executor` can be given instead (``executor``):
-  a Dask cluster's ``distributed.Client.get_executor()`` is one, with an
-  ``events`` queue its workers can reach (``distributed.Queue``).
+  a Dask cluster's ``distributed.Client.get_executor()`` is one
+  (:func:`scheduler_executor`, ``--scheduler ADDRESS`` on the study
+  commands), with :class:`NoEvents` as the progress channel.
 - **Progress.** One line per run (cells, steps done, share done, ETA): a rich
   display on a terminal, plain lines every few seconds otherwise, or none.
 """
@@ -50,6 +51,7 @@ if TYPE_CHECKING:  # the run machinery loads when a study starts
 
 __all__ = [
     "PROGRESS_MODES",
+    "NoEvents",
     "RunOutcome",
     "RunSpec",
     "check_names",
@@ -60,6 +62,7 @@ __all__ = [
     "run_folder",
     "run_labels",
     "run_study",
+    "scheduler_executor",
     "validate_specs",
 ]
 
@@ -500,6 +503,58 @@ def single_threaded_children() -> Iterator[None]:
                 os.environ[n] = v
 
 
+# -- where the runs run ---------------------------------------------------------------------
+class NoEvents:
+    """A progress channel that drops every report, for workers that cannot reach this process's queues.
+
+    On a Dask cluster the display then follows the runs as they finish
+    (cells, status and wall time), not step by step.
+    """
+
+    def put(self, item: Any) -> None:
+        """Drop ``item``."""
+
+    def get(self, timeout: float | None = None) -> Any:
+        raise queue.Empty
+
+    def get_nowait(self) -> Any:
+        raise queue.Empty
+
+
+def add_scheduler_option(parser: Any) -> None:
+    """Add ``--scheduler ADDRESS`` to a study command's parser."""
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the runs on the Dask scheduler at ADDRESS (e.g. tcp://host:8786) instead of a local pool; "
+        "its workers must import fipyseg and see DIR",
+    )
+
+
+@contextlib.contextmanager
+def scheduler_executor(address: str | None) -> Iterator[tuple[Executor | None, Any]]:
+    """``(executor, events)`` for :func:`run_study`: a Dask client's executor at ``address``, or ``(None, None)``.
+
+    Raises :class:`SceneError` naming ``--scheduler`` when ``dask.distributed``
+    is not installed or the scheduler cannot be reached.
+    """
+    if not address:
+        yield None, None
+        return
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SceneError("--scheduler", "needs dask.distributed: pip install 'fipyseg[dask]'") from None
+    try:
+        client = Client(address, timeout="5s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SceneError("--scheduler", f"cannot reach {address!r}: {_one_line(exc)}") from None
+    try:
+        yield client.get_executor(), NoEvents()
+    finally:
+        client.close()
+
+
 # -- a study -------------------------------------------------------------------------------
 def run_study(
     specs: Sequence[RunSpec],
@@ -639,6 +694,11 @@ def _run_pool(
                     drain(0.0)
                     record(outcome)
         except BaseException:
-            executor.shutdown(wait=False, cancel_futures=True)
+            try:
+                executor.shutdown(wait=False, cancel_futures=True)
+            except TypeError:  # an executor without cancel_futures (Dask's)
+                for future in pending:
+                    future.cancel()
+                executor.shutdown(wait=False)
             raise
         drain(0.1)

@@ -196,7 +196,7 @@ Runs SCENE at levels that refine the mesh (--vary mesh), halve the time step (ti
 
 .. code-block:: text
 
-   fipyseg convergence [-h] --out DIR [--vary {mesh,time,coupling}] [--levels N] [--ratio R] [--resolution {coarse,default,fine}] [--set KEY=VALUE] [--jobs N] [--no-progress] [--overwrite] [--plugin FILE.py|MODULE] SCENE
+   fipyseg convergence [-h] --out DIR [--vary {mesh,time,coupling}] [--levels N] [--ratio R] [--resolution {coarse,default,fine}] [--set KEY=VALUE] [--jobs N] [--scheduler ADDRESS] [--no-progress] [--overwrite] [--plugin FILE.py|MODULE] SCENE
 
 .. list-table::
    :header-rows: 1
@@ -229,6 +229,9 @@ Runs SCENE at levels that refine the mesh (--vary mesh), halve the time step (ti
    * - ``--jobs N``
      - –
      - levels run at once (default: min(levels, CPU count))
+   * - ``--scheduler ADDRESS``
+     - –
+     - run the runs on the Dask scheduler at ADDRESS (e.g. tcp://host:8786) instead of a local pool; its workers must import fipyseg and see DIR
    * - ``--no-progress``
      - –
      - no progress display
@@ -246,7 +249,7 @@ Runs every combination of the --grid values on every SCENE into DIR/runs/<scene>
 
 .. code-block:: text
 
-   fipyseg compare [-h] --out DIR [--grid KEY=V1,V2,...] [--reference SCENE=FILE.csv] [--resolution {coarse,default,fine}] [--set KEY=VALUE] [--jobs N] [--no-progress] [--overwrite] [--plugin FILE.py|MODULE] SCENE [SCENE ...]
+   fipyseg compare [-h] --out DIR [--grid KEY=V1,V2,...] [--reference SCENE=FILE.csv] [--resolution {coarse,default,fine}] [--set KEY=VALUE] [--jobs N] [--scheduler ADDRESS] [--no-progress] [--overwrite] [--plugin FILE.py|MODULE] SCENE [SCENE ...]
 
 .. list-table::
    :header-rows: 1
@@ -276,6 +279,9 @@ Runs every combination of the --grid values on every SCENE into DIR/runs/<scene>
    * - ``--jobs N``
      - –
      - runs at once (default: min(runs, CPU count))
+   * - ``--scheduler ADDRESS``
+     - –
+     - run the runs on the Dask scheduler at ADDRESS (e.g. tcp://host:8786) instead of a local pool; its workers must import fipyseg and see DIR
    * - ``--no-progress``
      - –
      - no progress display
@@ -293,7 +299,7 @@ Runs the named stress cases into DIR/cases/<name>/ (reused when the command is r
 
 .. code-block:: text
 
-   fipyseg stress [-h] --out DIR [--resolution {coarse,default}] [--only NAME,...] [--jobs N] [--no-progress] [--overwrite] [--plugin FILE.py|MODULE]
+   fipyseg stress [-h] --out DIR [--resolution {coarse,default}] [--only NAME,...] [--jobs N] [--scheduler ADDRESS] [--no-progress] [--overwrite] [--plugin FILE.py|MODULE]
 
 .. list-table::
    :header-rows: 1
@@ -314,6 +320,9 @@ Runs the named stress cases into DIR/cases/<name>/ (reused when the command is r
    * - ``--jobs N``
      - –
      - cases run at once (default: the CPU count)
+   * - ``--scheduler ADDRESS``
+     - –
+     - run the runs on the Dask scheduler at ADDRESS (e.g. tcp://host:8786) instead of a local pool; its workers must import fipyseg and see DIR
    * - ``--no-progress``
      - –
      - no progress display
