@@ -36,7 +36,7 @@ from .errors import SceneError
 from .outdir import write_text_atomic
 from .plugins import add_option as add_plugin_option
 from .plugins import command_line_assignments
-from .study import add_scheduler_option
+from .study import add_study_options
 
 if TYPE_CHECKING:
     from .scene import Scene
@@ -135,24 +135,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="the reference outlet curve of SCENE (columns mass_discharged,normalized_fines); "
         "default: the DEM mean of a DEM preset",
     )
-    p.add_argument(
-        "--resolution",
-        default=None,
-        choices=("coarse", "default", "fine"),
-        help="the resolution of every run (default 'default', or the scene.resolution a scene file records)",
+    add_study_options(
+        p,
+        runs="runs",
+        resolution="the resolution of every run",
+        every="in every run",
+        overwrite="replace an earlier comparison of other settings in DIR",
     )
-    p.add_argument(
-        "--set",
-        dest="assignments",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scene value in every run, e.g. discharge.stop_fraction=0.5",
-    )
-    p.add_argument("--jobs", type=int, metavar="N", help="runs at once (default: min(runs, CPU count))")
-    add_scheduler_option(p)
-    p.add_argument("--no-progress", action="store_true", help="no progress display")
-    p.add_argument("--overwrite", action="store_true", help="replace an earlier comparison of other settings in DIR")
     add_plugin_option(p)
     return p
 

@@ -49,7 +49,7 @@ from .errors import SceneError
 from .outdir import write_text_atomic
 from .plugins import add_option as add_plugin_option
 from .plugins import command_line_assignments
-from .study import add_scheduler_option
+from .study import add_study_options
 
 if TYPE_CHECKING:
     from .scene import Scene
@@ -136,24 +136,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="R",
         help=f"mesh studies: cells x R per level, R >= {MIN_RATIO:g} (default {DEFAULT_RATIO:g})",
     )
-    p.add_argument(
-        "--resolution",
-        default=None,
-        choices=("coarse", "default", "fine"),
-        help="the coarsest level's resolution (default 'default', or the scene.resolution a scene file records)",
+    add_study_options(
+        p,
+        runs="levels",
+        resolution="the coarsest level's resolution",
+        every="at every level",
+        overwrite="replace an earlier study of other settings in DIR",
     )
-    p.add_argument(
-        "--set",
-        dest="assignments",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scene value at every level, e.g. discharge.stop_fraction=0.5",
-    )
-    p.add_argument("--jobs", type=int, metavar="N", help="levels run at once (default: min(levels, CPU count))")
-    add_scheduler_option(p)
-    p.add_argument("--no-progress", action="store_true", help="no progress display")
-    p.add_argument("--overwrite", action="store_true", help="replace an earlier study of other settings in DIR")
     add_plugin_option(p)
     return p
 

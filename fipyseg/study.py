@@ -52,6 +52,7 @@ if TYPE_CHECKING:  # the run machinery loads when a study starts
 __all__ = [
     "PROGRESS_MODES",
     "NoEvents",
+    "add_study_options",
     "RunOutcome",
     "RunSpec",
     "check_names",
@@ -519,6 +520,35 @@ class NoEvents:
 
     def get_nowait(self) -> Any:
         raise queue.Empty
+
+
+def add_study_options(parser: Any, *, runs: str, resolution: str, every: str, overwrite: str) -> None:
+    """Add the options every study command shares: --resolution, --set, --jobs, --scheduler, --no-progress, --overwrite.
+
+    ``runs`` names what runs at once ("levels", "runs"), ``resolution`` and
+    ``every`` complete the help of --resolution and --set, ``overwrite`` is
+    the help of --overwrite.
+    """
+    parser.add_argument(
+        "--resolution",
+        default=None,
+        choices=("coarse", "default", "fine"),
+        help=f"{resolution} (default 'default', or the scene.resolution a scene file records)",
+    )
+    parser.add_argument(
+        "--set",
+        dest="assignments",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"override a scene value {every}, e.g. discharge.stop_fraction=0.5",
+    )
+    parser.add_argument(
+        "--jobs", type=int, metavar="N", help=f"how many {runs} run at once (default: min({runs}, CPU count))"
+    )
+    add_scheduler_option(parser)
+    parser.add_argument("--no-progress", action="store_true", help="no progress display")
+    parser.add_argument("--overwrite", action="store_true", help=overwrite)
 
 
 def add_scheduler_option(parser: Any) -> None:

@@ -228,7 +228,7 @@ Runs SCENE at levels that refine the mesh (--vary mesh), halve the time step (ti
      - override a scene value at every level, e.g. discharge.stop_fraction=0.5
    * - ``--jobs N``
      - –
-     - levels run at once (default: min(levels, CPU count))
+     - how many levels run at once (default: min(levels, CPU count))
    * - ``--scheduler ADDRESS``
      - –
      - run the runs on the Dask scheduler at ADDRESS (e.g. tcp://host:8786) instead of a local pool; its workers must import fipyseg and see DIR
@@ -278,7 +278,7 @@ Runs every combination of the --grid values on every SCENE into DIR/runs/<scene>
      - override a scene value in every run, e.g. discharge.stop_fraction=0.5
    * - ``--jobs N``
      - –
-     - runs at once (default: min(runs, CPU count))
+     - how many runs run at once (default: min(runs, CPU count))
    * - ``--scheduler ADDRESS``
      - –
      - run the runs on the Dask scheduler at ADDRESS (e.g. tcp://host:8786) instead of a local pool; its workers must import fipyseg and see DIR
