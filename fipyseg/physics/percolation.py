@@ -7,7 +7,11 @@ relative to the bulk in the factored form
 
 so that the segregation flux is ``phi * omega * (1 - omega) * q`` along
 gravity. The factor ``omega (1 - omega)`` is what the discretisation in
-:mod:`fipyseg.physics.species` keeps bounded; a model only supplies ``q``.
+:mod:`fipyseg.physics.species` keeps bounded; a model only supplies ``q``
+(:meth:`PercolationModel.rate`) and, for the Newton linearisation of the
+flux, ``dq/domega`` (:meth:`PercolationModel.rate_slope`: central
+differences unless the model gives it in closed form; zero exactly for the
+models whose ``q`` does not depend on omega).
 """
 
 from __future__ import annotations
@@ -48,6 +52,26 @@ class PercolationModel(Registered, kind="percolation model"):
         """``q`` (m/s, >= 0) at local fines fraction ``omega`` and shear rate (1/s)."""
         raise NotImplementedError
 
+    def rate_slope(self, omega: np.ndarray, shear_rate: np.ndarray, h: float = 1e-7) -> np.ndarray:
+        """``dq/domega`` (m/s), for the Newton linearisation of the flux ``phi q omega (1 - omega)``.
+
+        Central differences of :meth:`rate` over ``omega +- h`` (clipped to
+        [0, 1]); a model whose ``q`` has a derivative in closed form
+        overrides this with it.
+        """
+        lo = np.clip(omega - h, 0.0, 1.0)
+        hi = np.clip(omega + h, 0.0, 1.0)
+        return (np.asarray(self.rate(hi, shear_rate)) - np.asarray(self.rate(lo, shear_rate))) / np.maximum(
+            hi - lo, 1e-300
+        )
+
+
+class _OmegaFreeRate:
+    """Mixin of the models whose ``q`` does not depend on omega: ``dq/domega = 0`` exactly."""
+
+    def rate_slope(self, omega: np.ndarray, shear_rate: np.ndarray, h: float = 1e-7) -> np.ndarray:
+        return np.zeros(np.broadcast(np.asarray(omega), np.asarray(shear_rate)).shape)
+
 
 class CombinedPercolation(PercolationModel, name="combined"):
     """The paper's eqs. (8)-(9): ``w_s = -K d_c (1 - omega)(1 - d_f/d_c) |gamma_dot|``."""
@@ -60,7 +84,7 @@ class CombinedPercolation(PercolationModel, name="combined"):
         return -self.k_law(omega) * m.d_coarse * (1.0 - m.d_fine / m.d_coarse) * np.abs(shear_rate)
 
 
-class FanPercolation(PercolationModel, name="fan"):
+class FanPercolation(_OmegaFreeRate, PercolationModel, name="fan"):
     """Fan et al. 2014 / Schlick et al. 2015: ``w_s = C_S d_f ln(d_c/d_f) |gamma_dot| (1 - omega)``."""
 
     description = "Fan et al. 2014: w_s = C_S d_f ln(d_c/d_f) |gamma_dot| (1 - omega)"
@@ -73,7 +97,7 @@ class FanPercolation(PercolationModel, name="fan"):
         return self.c_s * m.d_fine * np.log(m.d_coarse / m.d_fine) * np.abs(np.asarray(shear_rate, dtype=float))
 
 
-class HajraPercolation(PercolationModel, name="hajra"):
+class HajraPercolation(_OmegaFreeRate, PercolationModel, name="hajra"):
     """Hajra, Shi & McCarthy 2012: w_s = K_H (d_c - d_f)(1 - omega), no shear dependence."""
 
     description = "Hajra et al. 2012: w_s = K_H (d_c - d_f)(1 - omega), acts without shear"
@@ -85,7 +109,7 @@ class HajraPercolation(PercolationModel, name="hajra"):
         return np.full_like(np.asarray(omega, dtype=float), self.k_h * (m.d_coarse - m.d_fine))
 
 
-class ChristakisPercolation(PercolationModel, name="christakis"):
+class ChristakisPercolation(_OmegaFreeRate, PercolationModel, name="christakis"):
     """Gravity-driven void percolation after Christakis et al. 2002/2006.
 
     w_s = C_P sqrt(g d_f) (1 - omega) max(0, 1 - R_c d_f/d_c). This is a form

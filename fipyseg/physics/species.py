@@ -425,7 +425,7 @@ class FinesTransport(TransportModel, name="fines_transport"):
         if self._newton:
             # linearise about the iterate (a_k, b_k); implicit only the parts of the
             # right sign (each sweep stays an M-matrix solve), the rest explicit
-            dqa = sigma * self._rate_slope(omega_f, shear_f)
+            dqa = sigma * self.percolation.rate_slope(omega_f, shear_f)
             f_k = qa * a * (1.0 - b)
             forward = np.maximum(qa * (1.0 - b) + 0.5 * dqa * a * (1.0 - b), 0.0)
             reverse = np.minimum(-qa * a + 0.5 * dqa * a * (1.0 - b), 0.0)
@@ -557,13 +557,6 @@ class FinesTransport(TransportModel, name="fines_transport"):
             return w[src] + 0.5 * psi * jump, psi
 
         return value
-
-    def _rate_slope(self, omega: np.ndarray, shear: np.ndarray, h: float = 1e-7) -> np.ndarray:
-        """dq/domega (m/s) by central differences; zero where q does not depend on omega."""
-        lo = np.clip(omega - h, 0.0, 1.0)
-        hi = np.clip(omega + h, 0.0, 1.0)
-        rate = self.percolation.rate
-        return (np.asarray(rate(hi, shear)) - np.asarray(rate(lo, shear))) / np.maximum(hi - lo, 1e-300)
 
     # -- time stepping --------------------------------------------------------------------
     def begin_step(self, t: float, dt: float) -> None:

@@ -105,3 +105,26 @@ def test_unknown_names_and_parameters_are_scene_errors():
         LinearKLaw.resolve_params({"k_x": 1.0}, "segregation.k_law_params")
     with pytest.raises(SceneError, match=r"omega_min: must be in \(0, 0.5\]"):
         LinearKLaw.resolve_params({"omega_min": 0.0}, "omega_min")
+
+
+def test_the_rate_slope_is_the_derivative_of_q_and_exactly_zero_where_q_does_not_depend_on_omega():
+    from fipyseg.physics.klaws import KLaw
+    from fipyseg.physics.mixture import Mixture
+    from fipyseg.physics.percolation import PercolationModel
+
+    mixture = Mixture(0.521e-3, 2.24e-3, 0.2, 1450.0)
+    omega = np.linspace(0.05, 0.95, 19)
+    shear = np.linspace(0.5, 30.0, 19)
+    for name in ("combined", "fan", "hajra", "christakis"):
+        cls = PercolationModel.lookup(name)
+        k_law = KLaw.lookup("linear")(omega0=0.2) if cls.uses_k_law else None
+        model = cls(mixture=mixture, k_law=k_law)
+        slope = model.rate_slope(omega, shear)
+        fd = PercolationModel.rate_slope(model, omega, shear)  # the base's central differences
+        assert slope.shape == omega.shape, name
+        assert np.allclose(slope, fd, rtol=1e-6, atol=1e-12), name
+        h = 1e-4  # a wider difference: the derivative, not only the base's formula
+        wide = (model.rate(omega + h, shear) - model.rate(omega - h, shear)) / (2 * h)
+        assert np.allclose(slope, wide, rtol=1e-4, atol=1e-12), name
+        if name in ("fan", "hajra", "christakis"):
+            assert np.all(slope == 0.0), name
