@@ -39,7 +39,7 @@ import sys
 import time
 import tomllib
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -652,8 +652,13 @@ def calibrate(
     force: bool = False,
     fit_unconverged: bool = False,
     progress: str = "none",
+    executor: Executor | None = None,
 ) -> CalibrationResult:
     """Calibrate K for every case (in parallel processes), then fit K(omega0), and write the results to ``out``.
+
+    ``executor`` (e.g. a Dask client's, :func:`fipyseg.study.scheduler_executor`) runs the
+    cases instead of the local pool; its workers must see ``out``. A case's
+    evaluations are then recorded when the case has finished.
 
     Every input is checked before anything is written (:class:`SceneError`).
 
@@ -733,7 +738,9 @@ def calibrate(
             show.evaluation(ev)
 
         results: dict[str, CaseResult] = {}
-        if n_jobs == 1:
+        if executor is not None:
+            results = _run_remote(cases, out, kwargs, executor, record, show)
+        elif n_jobs == 1:
             for c in cases:
                 results[c.name] = calibrate_case(c, out / "runs" / c.name, on_evaluation=record, **kwargs)
                 show.done(results[c.name])
@@ -828,6 +835,35 @@ def _run_parallel(
             pool.shutdown(wait=False, cancel_futures=True)
             raise
         drain(0.2)
+    return results
+
+
+def _run_remote(
+    cases: Sequence[CalibrationCase],
+    out: Path,
+    kwargs: dict[str, Any],
+    executor: Executor,
+    record: Callable[[Evaluation], None],
+    show: _Display,
+) -> dict[str, CaseResult]:
+    """The cases on ``executor``: each case's evaluations recorded once the case is back."""
+    results: dict[str, CaseResult] = {}
+    pending: dict[Future, str] = {
+        executor.submit(calibrate_case, c, out / "runs" / c.name, **kwargs): c.name for c in cases
+    }
+    try:
+        while pending:
+            done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for f in done:
+                name = pending.pop(f)
+                results[name] = f.result()
+                for ev in results[name].evaluations:
+                    record(ev)
+                show.done(results[name])
+    except BaseException:
+        for f in pending:
+            f.cancel()
+        raise
     return results
 
 

@@ -16,6 +16,7 @@ from typing import Any
 
 from . import plugins
 from .errors import FipysegError, RunInterruptedError, SceneError, one_line
+from .study import add_scheduler_option
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130  #: Ctrl-C (128 + SIGINT)
@@ -171,6 +172,7 @@ def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
         help=f"at most N runs per case (default {DEFAULT_MAX_EVALUATIONS})",
     )
     k.add_argument("--jobs", type=int, metavar="N", help="parallel processes (default: min(cases, CPU count))")
+    add_scheduler_option(k)
     k.add_argument("--force", action="store_true", help="replace an existing calibration folder DIR")
     k.add_argument(
         "--fit-unconverged", action="store_true", help="fit K(omega0) through every case, not only converged ones"
@@ -365,6 +367,7 @@ def _compare(args: argparse.Namespace) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     from .calibrate import calibrate, parse_case, read_case_file, summary_lines
     from .scene import recorded_resolution
+    from .study import scheduler_executor
 
     resolution = args.resolution or "coarse"
     args.assignments = [*plugins.command_line_assignments(args.plugins), *args.assignments]
@@ -381,17 +384,19 @@ def _calibrate(args: argparse.Namespace) -> int:
     else:
         progress = "rich" if sys.stderr.isatty() else "lines"
     try:
-        result = calibrate(
-            cases,
-            args.out,
-            bounds=args.bounds,
-            xtol=args.xtol,
-            max_evaluations=args.max_evaluations,
-            jobs=args.jobs,
-            force=args.force,
-            fit_unconverged=args.fit_unconverged,
-            progress=progress,
-        )
+        with scheduler_executor(args.scheduler) as (executor, _):
+            result = calibrate(
+                cases,
+                args.out,
+                bounds=args.bounds,
+                xtol=args.xtol,
+                max_evaluations=args.max_evaluations,
+                jobs=args.jobs,
+                force=args.force,
+                fit_unconverged=args.fit_unconverged,
+                progress=progress,
+                executor=executor,
+            )
     except KeyboardInterrupt:
         if not (args.out / "settings.json").is_file():
             raise

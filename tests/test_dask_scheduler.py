@@ -39,3 +39,56 @@ def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(capsys, tmp_pat
     out = tmp_path / "s"
     one_line_error(capsys, [*STUDY, "--out", str(out), "--scheduler", "tcp://127.0.0.1:9"], "--scheduler", "reach")
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_a_calibration_on_a_local_cluster_gives_the_local_one(tmp_path, cluster):
+    from fipyseg.calibrate import outlet_curve
+    from fipyseg.runner import run_scene
+    from fipyseg.scene import load_scene
+
+    cheap = [
+        "discharge.samples=30",
+        "discharge.stop_fraction=0.1",
+        "geometry.cell_size=0.012",
+        "geometry.outlet_refinement=1.0",
+        "time.cfl=4",
+        "time.dt=0.01",
+    ]
+    quiet = ["output.fields=false", "output.figures=false", "output.checkpoint_seconds=0"]
+    scene = "short-funnel-r4.3-w0.20"
+    run_scene(load_scene(scene, [*cheap, *quiet, "segregation.k_law_params.value=-3.0"], "coarse"), tmp_path / "truth")
+    x, y = outlet_curve(tmp_path / "truth")
+    reference = tmp_path / "reference.csv"
+    reference.write_text(
+        "mass_discharged,normalized_fines\n" + "".join(f"{a},{b}\n" for a, b in zip(x, y, strict=True))
+    )
+    argv = [
+        "calibrate",
+        "--case",
+        f"{scene}={reference}",
+        "--bounds",
+        "0.5",
+        "20",
+        "--xtol",
+        "0.05",
+        "--max-evaluations",
+        "8",
+        "--no-progress",
+        *(w for s in cheap for w in ("--set", s)),
+    ]
+    assert main([*argv, "--out", str(tmp_path / "pool"), "--jobs", "1"]) == 0
+    assert main([*argv, "--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address]) == 0
+    columns = ("case", "K_best", "nrmse_best", "evaluations", "converged")
+    pool = [{k: r[k] for k in columns} for r in csv.DictReader((tmp_path / "pool" / "calibration.csv").open())]
+    dask = [{k: r[k] for k in columns} for r in csv.DictReader((tmp_path / "dask" / "calibration.csv").open())]
+    assert dask == pool and float(pool[0]["K_best"]) == pytest.approx(-3.0, rel=0.1)
+    drop = {"wall_s"}
+    evaluations = [
+        [
+            {k: v for k, v in r.items() if k not in drop}
+            for r in csv.DictReader((tmp_path / d / "evaluations.csv").open())
+        ]
+        for d in ("pool", "dask")
+    ]
+    assert evaluations[0] == evaluations[1]

@@ -140,7 +140,7 @@ Each evaluation is a whole run of the case with segregation.k_law_params.value =
 
 .. code-block:: text
 
-   fipyseg calibrate [-h] [--case SCENE=REFERENCE.csv] [--cases FILE.toml] --out DIR [--resolution {coarse,default,fine}] [--set KEY=VALUE] [--bounds KMIN KMAX] [--xtol XTOL] [--max-evaluations N] [--jobs N] [--force] [--fit-unconverged] [--no-progress] [--plugin FILE.py|MODULE]
+   fipyseg calibrate [-h] [--case SCENE=REFERENCE.csv] [--cases FILE.toml] --out DIR [--resolution {coarse,default,fine}] [--set KEY=VALUE] [--bounds KMIN KMAX] [--xtol XTOL] [--max-evaluations N] [--jobs N] [--scheduler ADDRESS] [--force] [--fit-unconverged] [--no-progress] [--plugin FILE.py|MODULE]
 
 .. list-table::
    :header-rows: 1
@@ -176,6 +176,9 @@ Each evaluation is a whole run of the case with segregation.k_law_params.value =
    * - ``--jobs N``
      - –
      - parallel processes (default: min(cases, CPU count))
+   * - ``--scheduler ADDRESS``
+     - –
+     - run the runs on the Dask scheduler at ADDRESS (e.g. tcp://host:8786) instead of a local pool; its workers must import fipyseg and see DIR
    * - ``--force``
      - –
      - replace an existing calibration folder DIR
