@@ -577,6 +577,15 @@ def _check_solver(resolved: dict[str, Any]) -> None:
     if flow.get("model") == "navier_stokes" and flow.get("linear_solver") not in (None, "auto"):
         name = "petsc" if flow["linear_solver"] == "mumps" else flow["linear_solver"]
         service.backend_name(name, "flow.linear_solver")
+        if flow["linear_solver"] == "mumps":
+            from .solvers.petsc import Petsc
+
+            if not Petsc.has_package("mumps"):
+                raise SceneError(
+                    "flow.linear_solver",
+                    "'mumps' needs a PETSc built with MUMPS, and this one has none (allowed here: auto, pardiso, "
+                    "superlu, petsc)",
+                )
 
 
 def _check_fill(resolved: dict[str, Any], geometry: Any) -> list[str]:

@@ -95,6 +95,11 @@ class Petsc(DirectSolver):
         mumps = " with MUMPS" if PETSc.Sys.hasExternalPackage("mumps") else ""
         return f"PETSc {major}.{minor}.{patch}{mumps}"
 
+    @classmethod
+    def has_package(cls, name: str) -> bool:
+        """Whether the PETSc here was built with the external package ``name`` (e.g. ``"mumps"``)."""
+        return cls.is_available() and bool(_petsc().Sys.hasExternalPackage(name))
+
     def factor_package(self) -> str:
         """The package that factorises: the option, or for ``"auto"`` MUMPS if PETSc has it, else ``"petsc"``."""
         package = str(self.options["factor_package"])

@@ -286,3 +286,13 @@ def test_the_command_line_refuses_an_unusable_solver_and_a_run_records_its_own(c
     summary = json.loads((out / "summary.json").read_text())
     assert summary["linear_solver"]["direct"] == "superlu"
     assert summary["linear_solver"]["version"].startswith("SciPy ")
+
+
+def test_mumps_for_the_flow_needs_a_petsc_with_mumps(monkeypatch):
+    from fipyseg.scene import load_scene
+    from fipyseg.solvers.petsc import Petsc
+
+    monkeypatch.setattr(Petsc, "is_available", classmethod(lambda cls: True))
+    monkeypatch.setattr(Petsc, "has_package", classmethod(lambda cls, name: False))
+    with pytest.raises(SceneError, match=r"^flow\.linear_solver: 'mumps' needs a PETSc built with MUMPS"):
+        load_scene("short-funnel-r4.3-w0.20", ["flow.linear_solver=mumps"], "coarse")
