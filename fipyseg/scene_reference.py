@@ -214,8 +214,22 @@ def table_rst(table: Table) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _generated(path: Path) -> bool:
+    """Whether ``path`` is a file this generator wrote (its first line is :data:`HEADER`)."""
+    try:
+        with path.open(encoding="utf-8") as fh:
+            return fh.readline().rstrip("\n") == HEADER
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
 def write_tables(folder: Path) -> list[Path]:
-    """Write every table to ``folder/<slug>.inc`` and remove stale ``.inc`` files; the paths that changed."""
+    """Write every table to ``folder/<slug>.inc`` and remove stale ones; the paths that changed.
+
+    A stale file is an ``.inc`` file of ``folder`` that this generator wrote
+    (it starts with :data:`HEADER`) and that no table has now; any other file
+    is left alone.
+    """
     folder.mkdir(parents=True, exist_ok=True)
     changed: list[Path] = []
     wanted = set()
@@ -227,7 +241,7 @@ def write_tables(folder: Path) -> list[Path]:
             path.write_text(text, encoding="utf-8")
             changed.append(path)
     for stale in sorted(folder.glob("*.inc")):
-        if stale.name not in wanted:
+        if stale.name not in wanted and _generated(stale):
             stale.unlink()
             changed.append(stale)
     return changed

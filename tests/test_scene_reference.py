@@ -20,7 +20,7 @@ from fipyseg.build import SECTION_ROLES
 from fipyseg.core.submodel import Submodel
 from fipyseg.physics import DiffusionModel, KLaw, PercolationModel
 from fipyseg.scene import SCHEMA
-from fipyseg.scene_reference import WORDS, row, table_rst, tables, write_tables
+from fipyseg.scene_reference import HEADER, WORDS, row, table_rst, tables, write_tables
 from fipyseg.silo import DISCHARGE_SCHEMA, MAP_FRACTIONS_DOC
 from fipyseg.solvers import BACKENDS
 
@@ -51,9 +51,10 @@ def test_the_writer_rewrites_only_what_changed_and_removes_stale_tables(tmp_path
     assert len(write_tables(tmp_path)) == len(TABLES)
     assert write_tables(tmp_path) == []
     (tmp_path / "time.inc").write_text("edited by hand", encoding="utf-8")
-    (tmp_path / "k_law-gone.inc").write_text("a class that was removed", encoding="utf-8")
+    (tmp_path / "k_law-gone.inc").write_text(HEADER + "\n\na class that was removed\n", encoding="utf-8")
+    (tmp_path / "mine.inc").write_text("a user's file, not the generator's", encoding="utf-8")
     assert sorted(p.name for p in write_tables(tmp_path)) == ["k_law-gone.inc", "time.inc"]
-    assert sorted(p.stem for p in tmp_path.iterdir()) == sorted(TABLES)
+    assert sorted(p.stem for p in tmp_path.iterdir()) == sorted([*TABLES, "mine"])  # only its own files removed
     assert (tmp_path / "time.inc").read_text(encoding="utf-8") == table_rst(TABLES["time"])
 
 
