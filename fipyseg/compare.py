@@ -92,6 +92,8 @@ class Combination:
     values: tuple[tuple[str, str], ...]
     spec: RunSpec
     skipped: str = ""
+    #: grid keys the resolved scene does not hold (they do not apply to it)
+    dropped: tuple[str, ...] = ()
 
     @property
     def label(self) -> str:
@@ -243,6 +245,19 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.]+", "-", text).strip("-")[:80] or "scene"
 
 
+def scene_slugs(scenes: tuple[str, ...]) -> dict[str, str]:
+    """A folder name per scene: its preset name or file stem, made unique with ``-2``, ``-3``, ..."""
+    out: dict[str, str] = {}
+    for scene in scenes:
+        base = _slug(Path(scene).stem if scene.endswith(".toml") else scene)
+        name, k = base, 1
+        while name in out.values():
+            k += 1
+            name = f"{base}-{k}"
+        out[scene] = name
+    return out
+
+
 def _holds(data: dict[str, Any], key: str) -> bool:
     node: Any = data
     for part in key.split("."):
@@ -266,9 +281,10 @@ def combinations(settings: Settings) -> tuple[list[Combination], dict[RunSpec, S
     products = list(itertools.product(*(values for _, values in settings.grid)))
     combos: list[Combination] = []
     scenes: dict[RunSpec, Scene] = {}
+    slugs = scene_slugs(settings.scenes)
     for source in settings.scenes:
         seen: dict[str, str] = {}  # resolved scene (JSON) -> the label of the combination that runs it
-        group = f"{RUNS_GROUP}/{_slug(Path(source).stem if source.endswith('.toml') else source)}"
+        group = f"{RUNS_GROUP}/{slugs[source]}"
         for k, values in enumerate(products):
             pairs = tuple(zip(keys, values, strict=True))
             name = f"{k:02d}-" + _slug("_".join(f"{key.rsplit('.', 1)[-1]}-{v}" for key, v in pairs) or "scene")
@@ -291,10 +307,10 @@ def combinations(settings: Settings) -> tuple[list[Combination], dict[RunSpec, S
                 why = f"the same scene as {seen[fingerprint]}"
                 if dropped:
                     why += f" ({', '.join(dropped)} does not apply)"
-                combos.append(Combination(source, pairs, spec, skipped=why))
+                combos.append(Combination(source, pairs, spec, skipped=why, dropped=tuple(dropped)))
                 continue
             seen[fingerprint] = combo.label
-            combos.append(combo)
+            combos.append(Combination(source, pairs, spec, dropped=tuple(dropped)))
             scenes[spec] = scene
     return combos, scenes
 
@@ -397,7 +413,8 @@ def write_results(
             rows.append(row)
             continue
         outcome = outcomes[combo.spec]
-        row.update(status=outcome.status, message=outcome.message, folder=str(outcome.folder.relative_to(target)))
+        message = outcome.message or (f"{', '.join(combo.dropped)} does not apply" if combo.dropped else "")
+        row.update(status=outcome.status, message=message, folder=str(outcome.folder.relative_to(target)))
         scene_toml = outcome.folder / "scene.toml"
         if outcome.status != "failed" and (outcome.folder / "summary.json").is_file():
             import tomllib
@@ -414,8 +431,9 @@ def write_results(
     write_text_atomic(target / "comparison.csv", _csv(rows))
     write_text_atomic(target / "comparison.md", _markdown(settings, rows))
     plots = []
+    slugs = scene_slugs(settings.scenes)
     for scene, lines in curves.items():
-        plots.append(str(_overlay(target, scene, lines, _reference_path(settings, scene))))
+        plots.append(str(_overlay(target, slugs[scene], scene, lines, _reference_path(settings, scene))))
     return {"out": str(target), "rows": rows, "plots": plots}
 
 
@@ -460,7 +478,7 @@ def _markdown(settings: Settings, rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _overlay(target: Path, scene: str, lines: list[tuple[str, Any]], reference: str | None) -> Path:
+def _overlay(target: Path, slug: str, scene: str, lines: list[tuple[str, Any]], reference: str | None) -> Path:
     from .analysis.curves import read_curve, sample_midpoints
     from .output import OutletCurve, plot_outlet_curves
 
@@ -468,8 +486,7 @@ def _overlay(target: Path, scene: str, lines: list[tuple[str, Any]], reference: 
     if reference is not None:
         x, y = read_curve(reference)
         curves.append(OutletCurve(f"reference ({Path(reference).name})", x, y, fmt="k-", markersize=None))
-    name = _slug(Path(scene).stem if scene.endswith(".toml") else scene)
-    return plot_outlet_curves(curves, target / f"overlay_{name}.png", title=scene)
+    return plot_outlet_curves(curves, target / f"overlay_{slug}.png", title=scene)
 
 
 def summary_lines(result: dict[str, Any]) -> list[str]:

@@ -42,6 +42,7 @@ def test_a_grid_is_run_scored_ranked_and_reused(tmp_path, capsys):
     assert [r["status"] for r in rows] == ["done", "done", "done", "skipped"]
     # fan has no K law: its second combination is the first one's scene
     assert "k_law does not apply" in rows[3]["message"] and rows[2]["k_law"] == ""
+    assert rows[2]["message"] == "segregation.k_law does not apply"
     reference = read_curve(reference_curve(SCENE))
     for row in rows[:3]:
         outlet = read_outlet(out / row["folder"] / "outlet.csv")
@@ -70,3 +71,10 @@ def test_a_grid_is_run_scored_ranked_and_reused(tmp_path, capsys):
         "--out",
         "--overwrite",
     )
+
+
+def test_two_scene_files_of_one_name_get_folders_of_their_own(tmp_path):
+    from fipyseg.compare import scene_slugs
+
+    a, b = str(tmp_path / "a" / "silo.toml"), str(tmp_path / "b" / "silo.toml")
+    assert scene_slugs((a, b, "dem-slab-funnel")) == {a: "silo", b: "silo-2", "dem-slab-funnel": "dem-slab-funnel"}
