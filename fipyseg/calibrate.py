@@ -774,8 +774,76 @@ def calibrate(
                 }
             )
         )
+    (out / FITTED_FILE).write_text(fitted_toml(ordered, correlation), encoding="utf-8")
     _figures(out, ordered, correlation, fit_unconverged)
     return CalibrationResult(out, ordered, correlation, note, time.perf_counter() - start)
+
+
+# -- the fitted values as a scene fragment ---------------------------------------------------
+#: the calibration folder's scene fragment: the fitted values that ``fipyseg run --calibration`` applies
+FITTED_FILE = "fitted.toml"
+
+
+def fitted_toml(results: Sequence[CaseResult], correlation: Correlation | None) -> str:
+    """The fitted values as TOML: per case its scene and ``set`` (key -> value), and the K(omega0) line."""
+    import tomli_w
+
+    data: dict[str, Any] = {
+        "provenance": "written by fipyseg calibrate; fipyseg run SCENE --calibration DIR applies it",
+        "cases": [
+            {
+                "case": r.case.name,
+                "scene": r.case.scene,
+                "omega0": r.omega0,
+                "converged": r.converged,
+                "set": {K_KEY: r.K_best},
+            }
+            for r in results
+            if math.isfinite(r.K_best)
+        ],
+    }
+    if correlation is not None:
+        data["correlation"] = {"law": "K = a + b * omega0", "key": K_KEY, "a": correlation.a, "b": correlation.b}
+    return tomli_w.dumps(data)
+
+
+def calibration_assignments(folder: str | Path, scene: str, omega0: float) -> list[str]:
+    """The ``key=value`` assignments a calibration folder gives ``scene`` (whose omega0 is ``omega0``).
+
+    The fitted values of the case calibrated on ``scene`` (a preset name, or
+    the same scene file), else K of the K(omega0) line at ``omega0``; a
+    :class:`SceneError` naming ``--calibration`` when the folder has
+    neither, or no readable ``fitted.toml``.
+    """
+    path = Path(folder) / FITTED_FILE
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SceneError(
+            "--calibration", f"{str(folder)!r} holds no {FITTED_FILE} (a fipyseg calibrate folder)"
+        ) from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise SceneError("--calibration", f"cannot read {str(path)!r}: {exc}") from None
+
+    def same(other: str) -> bool:
+        if other == scene:
+            return True
+        named = Path(other).suffix == ".toml" and Path(scene).is_file()
+        return named and Path(other).resolve() == Path(scene).resolve()
+
+    try:
+        for case in data.get("cases", []):
+            if same(str(case["scene"])):
+                return [f"{key}={float(value)!r}" for key, value in case["set"].items()]
+        line = data.get("correlation")
+        if line is not None:
+            return [f"{line['key']}={float(line['a']) + float(line['b']) * omega0!r}"]
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise SceneError("--calibration", f"{str(path)!r} is not a fitted.toml of fipyseg calibrate ({exc})") from None
+    raise SceneError(
+        "--calibration",
+        f"{str(folder)!r} has no fit for {scene!r} and no K(omega0) line (calibrate two omega0 or more)",
+    )
 
 
 def _json_text(data: dict[str, Any]) -> str:

@@ -73,6 +73,12 @@ def _parser() -> _Parser:
     r.add_argument("scene", nargs="?", metavar="SCENE", help="preset name or FILE.toml (see 'fipyseg scenes')")
     r.add_argument("--out", type=Path, metavar="DIR", help=_OUT_HELP)
     r.add_argument("--resume", type=Path, metavar="DIR", help="continue the interrupted run into DIR")
+    r.add_argument(
+        "--calibration",
+        type=Path,
+        metavar="CAL_DIR",
+        help="apply the values fitted by 'fipyseg calibrate --out CAL_DIR' (its fitted.toml; --set still wins)",
+    )
     _resolution_option(r, "cell size x2, x1 or x0.5 of the scene's geometry")
     _set_option(r, "override a scene value by its dotted path, e.g. mixture.omega0=0.3")
     plugins.add_option(r)
@@ -263,7 +269,8 @@ def _run(args: argparse.Namespace) -> int:
 
     progress = not args.no_progress  # a bar on a terminal, otherwise a line every few seconds
     if args.resume is not None:
-        if args.scene or args.out or args.assignments or args.plugins or args.resolution is not None:
+        given = (args.scene, args.out, args.assignments, args.plugins, args.calibration)
+        if any(given) or args.resolution is not None:
             raise SceneError("--resume", "takes only the run folder (the scene is the one the run started with)")
         out = args.resume
         summary = resume_scene(out, progress=progress)
@@ -273,6 +280,11 @@ def _run(args: argparse.Namespace) -> int:
         out = args.out
         assignments = [*plugins.command_line_assignments(args.plugins), *args.assignments]
         scene = load_scene(args.scene, assignments, args.resolution)
+        if args.calibration is not None:  # the fitted values first: a --set of the same key wins
+            from .calibrate import calibration_assignments
+
+            fitted = calibration_assignments(args.calibration, args.scene, scene.mixture.omega0)
+            scene = load_scene(args.scene, [*fitted, *assignments], args.resolution)
         for warning in scene.warnings:  # also in summary.json
             _say("warning", warning)
         check_output_dir(out, args.overwrite)

@@ -238,3 +238,51 @@ def test_parse_case_names_the_case():
     assert c.assignments == ("a.b=1",) and c.resolution == "default"
     with pytest.raises(SceneError, match="--case"):
         parse_case("=ref.csv")
+
+
+@pytest.mark.slow
+def test_the_fitted_values_are_a_scene_fragment_that_run_applies(calibrated, tmp_path, capsys):
+    import tomllib
+
+    from fipyseg.calibrate import calibration_assignments
+
+    out, _ = calibrated
+    fitted = tomllib.loads((out / "fitted.toml").read_text())
+    ks = {r["case"]: float(r["K_best"]) for r in _rows(out / "calibration.csv")}
+    assert {c["case"]: c["set"]["segregation.k_law_params.value"] for c in fitted["cases"]} == pytest.approx(ks)
+    corr = json.loads((out / "correlation.json").read_text())
+    assert fitted["correlation"]["a"] == corr["a"] and fitted["correlation"]["b"] == corr["b"]
+    # a calibrated scene gets its own K, another one K(omega0) of the line
+    first = "short-funnel-r4.3-w0.20"
+    assert calibration_assignments(out, first, 0.2) == [f"segregation.k_law_params.value={ks[first]!r}"]
+    line = corr["a"] + corr["b"] * 0.35
+    assert calibration_assignments(out, "short-funnel-r1.9-w0.35", 0.35) == [f"segregation.k_law_params.value={line!r}"]
+    run = tmp_path / "run"
+    argv = ["run", first, "--calibration", str(out), "--out", str(run), "--resolution", "coarse", "--no-progress"]
+    argv += [w for s in [*CHEAP, *QUIET_RUN] for w in ("--set", s)]
+    assert main(argv) == 0
+    scene = tomllib.loads((run / "scene.toml").read_text())
+    assert scene["segregation"]["k_law_params"]["value"] == pytest.approx(ks[first], rel=1e-12)
+    # a --set of the same key wins
+    again = tmp_path / "again"
+    assert main([*argv[:5], str(again), *argv[6:], "--set", "segregation.k_law_params.value=-1.25"]) == 0
+    assert tomllib.loads((again / "scene.toml").read_text())["segregation"]["k_law_params"]["value"] == -1.25
+
+
+def test_a_calibration_folder_without_a_fit_is_one_line(tmp_path, capsys):
+    from fipyseg.calibrate import calibration_assignments
+
+    with pytest.raises(SceneError, match=r"^--calibration: .* holds no fitted.toml"):
+        calibration_assignments(tmp_path, "short-funnel-r4.3-w0.20", 0.2)
+    (tmp_path / "fitted.toml").write_text('cases = [{case = "a", scene = "short-mass-r4.3-w0.20", set = {x = 1.0}}]\n')
+    with pytest.raises(SceneError, match=r"has no fit for 'short-funnel-r4.3-w0.20' and no K\(omega0\) line"):
+        calibration_assignments(tmp_path, "short-funnel-r4.3-w0.20", 0.2)
+    assert calibration_assignments(tmp_path, "short-mass-r4.3-w0.20", 0.2) == ["x=1.0"]
+    (tmp_path / "fitted.toml").write_text("cases = 3\n")
+    with pytest.raises(SceneError, match="is not a fitted.toml"):
+        calibration_assignments(tmp_path, "short-funnel-r4.3-w0.20", 0.2)
+    out = tmp_path / "run"
+    msg = _one_line_error(
+        capsys, ["run", "short-funnel-r4.3-w0.20", "--calibration", str(tmp_path / "none"), "--out", str(out)]
+    )
+    assert "--calibration" in msg and not out.exists()

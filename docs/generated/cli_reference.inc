@@ -73,7 +73,7 @@ Run a scene and write its results to a new folder (--out). 'fipyseg scenes SCENE
 
 .. code-block:: text
 
-   fipyseg run [-h] [--out DIR] [--resume DIR] [--resolution {coarse,default,fine}] [--set KEY=VALUE] [--plugin FILE.py|MODULE] [--overwrite] [--no-progress] [SCENE]
+   fipyseg run [-h] [--out DIR] [--resume DIR] [--calibration CAL_DIR] [--resolution {coarse,default,fine}] [--set KEY=VALUE] [--plugin FILE.py|MODULE] [--overwrite] [--no-progress] [SCENE]
 
 .. list-table::
    :header-rows: 1
@@ -91,6 +91,9 @@ Run a scene and write its results to a new folder (--out). 'fipyseg scenes SCENE
    * - ``--resume DIR``
      - –
      - continue the interrupted run into DIR
+   * - ``--calibration CAL_DIR``
+     - –
+     - apply the values fitted by 'fipyseg calibrate --out CAL_DIR' (its fitted.toml; --set still wins)
    * - ``--resolution {coarse,default,fine}``
      - –
      - cell size x2, x1 or x0.5 of the scene's geometry (default 'default', or the scene.resolution a scene file records)
