@@ -43,21 +43,15 @@ def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(capsys, tmp_pat
 
 @pytest.mark.slow
 def test_a_calibration_on_a_local_cluster_gives_the_local_one(tmp_path, cluster):
+    from test_calibrate import CHEAP, QUIET_RUN  # the calibration tests' CHEAP discharge
+
     from fipyseg.calibrate import outlet_curve
     from fipyseg.runner import run_scene
     from fipyseg.scene import load_scene
 
-    cheap = [
-        "discharge.samples=30",
-        "discharge.stop_fraction=0.1",
-        "geometry.cell_size=0.012",
-        "geometry.outlet_refinement=1.0",
-        "time.cfl=4",
-        "time.dt=0.01",
-    ]
-    quiet = ["output.fields=false", "output.figures=false", "output.checkpoint_seconds=0"]
     scene = "short-funnel-r4.3-w0.20"
-    run_scene(load_scene(scene, [*cheap, *quiet, "segregation.k_law_params.value=-3.0"], "coarse"), tmp_path / "truth")
+    truth = load_scene(scene, [*CHEAP, *QUIET_RUN, "segregation.k_law_params.value=-3.0"], "coarse")
+    run_scene(truth, tmp_path / "truth")
     x, y = outlet_curve(tmp_path / "truth")
     reference = tmp_path / "reference.csv"
     reference.write_text(
@@ -75,7 +69,7 @@ def test_a_calibration_on_a_local_cluster_gives_the_local_one(tmp_path, cluster)
         "--max-evaluations",
         "8",
         "--no-progress",
-        *(w for s in cheap for w in ("--set", s)),
+        *(w for s in CHEAP for w in ("--set", s)),
     ]
     assert main([*argv, "--out", str(tmp_path / "pool"), "--jobs", "1"]) == 0
     assert main([*argv, "--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address]) == 0
